@@ -1,0 +1,233 @@
+"""Verlet neighbour list (half list, CSR) built with a cell list, with periodic image shifts.
+
+Layout: the pairs of particle ``i`` are ``p in range(row_start[i], row_start[i+1])``, partner
+``nbr[p] >= i`` and image shift ``shift[p] = (sx, sy)`` so that the branch vector is
+``l = x[nbr[p]] + shift[p] * box - x[i]``. Rows are sorted by ``(j, sx, sy)``: the list is
+canonical, so force sums (which skip non-touching pairs) do not depend on when it was built.
+Positions are never wrapped; the shifts absorb the images.
+
+A pair enters the list when ``|l| < a_i + a_j + skin``. The list stays valid while
+``2 max_i |x_i - lam * x0_i| + (2 a_max + skin) max_k |lam_k - 1| < skin``, with ``x0`` the
+positions and ``lam = box / box0`` the box stretch since the build.
+"""
+
+import numpy as np
+
+from ._config import JIT, njit
+
+
+@njit(**JIT)
+def _pair_in_range(x, radii, i, j, sx, sy, lx, ly, skin):
+    dx = x[j, 0] + sx * lx - x[i, 0]
+    dy = x[j, 1] + sy * ly - x[i, 1]
+    rc = radii[i] + radii[j] + skin
+    return dx * dx + dy * dy < rc * rc
+
+
+@njit(**JIT)
+def _sort_row(nbr, shift, start, end):
+    """Insertion sort of one row by (j, sx, sy); rows are short."""
+    for a in range(start + 1, end):
+        j, sx, sy = nbr[a], shift[a, 0], shift[a, 1]
+        b = a - 1
+        while b >= start and (
+            nbr[b] > j
+            or (nbr[b] == j and (shift[b, 0] > sx or (shift[b, 0] == sx and shift[b, 1] > sy)))
+        ):
+            nbr[b + 1] = nbr[b]
+            shift[b + 1, 0] = shift[b, 0]
+            shift[b + 1, 1] = shift[b, 1]
+            b -= 1
+        nbr[b + 1] = j
+        shift[b + 1, 0] = sx
+        shift[b + 1, 1] = sy
+
+
+@njit(**JIT)
+def _build_cells(x, radii, box, skin, ncx, ncy):
+    """Cell-list build; requires at least 3 cells of width >= 2 a_max + skin along each axis."""
+    n = x.shape[0]
+    lx, ly = box[0], box[1]
+    wx, wy = lx / ncx, ly / ncy
+    cell = np.empty(n, np.int64)
+    for i in range(n):
+        xw = x[i, 0] - lx * np.floor(x[i, 0] / lx)
+        yw = x[i, 1] - ly * np.floor(x[i, 1] / ly)
+        cx = min(int(xw / wx), ncx - 1)
+        cy = min(int(yw / wy), ncy - 1)
+        cell[i] = cx * ncy + cy
+    ncell = ncx * ncy
+    cell_start = np.zeros(ncell + 1, np.int64)
+    for i in range(n):
+        cell_start[cell[i] + 1] += 1
+    for c in range(ncell):
+        cell_start[c + 1] += cell_start[c]
+    fill = cell_start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for i in range(n):
+        members[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+
+    row_start = np.zeros(n + 1, np.int64)
+    for sweep in range(2):  # first pass counts, second pass fills
+        if sweep == 1:
+            for i in range(n):
+                row_start[i + 1] += row_start[i]
+            m = row_start[n]
+            nbr = np.empty(m, np.uint32)
+            shift = np.empty((m, 2), np.int32)
+            pos = row_start[:-1].copy()
+        else:
+            nbr = np.empty(0, np.uint32)
+            shift = np.empty((0, 2), np.int32)
+            pos = np.empty(0, np.int64)
+        for i in range(n):
+            ci, cj = cell[i] // ncy, cell[i] % ncy
+            for dcx in range(-1, 2):
+                for dcy in range(-1, 2):
+                    c = ((ci + dcx) % ncx) * ncy + (cj + dcy) % ncy
+                    for q in range(cell_start[c], cell_start[c + 1]):
+                        j = members[q]
+                        if j <= i:
+                            continue
+                        sx = -np.rint((x[j, 0] - x[i, 0]) / lx)
+                        sy = -np.rint((x[j, 1] - x[i, 1]) / ly)
+                        if _pair_in_range(x, radii, i, j, sx, sy, lx, ly, skin):
+                            if sweep == 0:
+                                row_start[i + 1] += 1
+                            else:
+                                nbr[pos[i]] = j
+                                shift[pos[i], 0] = np.int32(sx)
+                                shift[pos[i], 1] = np.int32(sy)
+                                pos[i] += 1
+    for i in range(n):
+        _sort_row(nbr, shift, row_start[i], row_start[i + 1])
+    return row_start, nbr, shift
+
+
+@njit(**JIT)
+def _build_brute(x, radii, box, skin, kmax_x, kmax_y):
+    """All pairs and all images within range: for boxes too small for a cell list (tiny N)."""
+    n = x.shape[0]
+    lx, ly = box[0], box[1]
+    row_start = np.zeros(n + 1, np.int64)
+    for sweep in range(2):
+        if sweep == 1:
+            for i in range(n):
+                row_start[i + 1] += row_start[i]
+            m = row_start[n]
+            nbr = np.empty(m, np.uint32)
+            shift = np.empty((m, 2), np.int32)
+            pos = row_start[:-1].copy()
+        else:
+            nbr = np.empty(0, np.uint32)
+            shift = np.empty((0, 2), np.int32)
+            pos = np.empty(0, np.int64)
+        for i in range(n):
+            for j in range(i, n):
+                bx = int(-np.rint((x[j, 0] - x[i, 0]) / lx))
+                by = int(-np.rint((x[j, 1] - x[i, 1]) / ly))
+                for sx in range(bx - kmax_x, bx + kmax_x + 1):
+                    for sy in range(by - kmax_y, by + kmax_y + 1):
+                        if j == i and (sx < 0 or (sx == 0 and sy <= 0)):
+                            continue  # a self-image pair is listed once, with the positive shift
+                        if _pair_in_range(x, radii, i, j, sx, sy, lx, ly, skin):
+                            if sweep == 0:
+                                row_start[i + 1] += 1
+                            else:
+                                nbr[pos[i]] = j
+                                shift[pos[i], 0] = sx
+                                shift[pos[i], 1] = sy
+                                pos[i] += 1
+    return row_start, nbr, shift
+
+
+@njit(**JIT)
+def _carry_springs(old_start, old_nbr, old_shift, old_spring, new_start, new_nbr, new_shift):
+    """Tangential springs of the pairs kept by a rebuild (merge of sorted rows)."""
+    n = new_start.shape[0] - 1
+    spring = np.zeros(new_nbr.shape[0])
+    for i in range(n):
+        a, a_end = old_start[i], old_start[i + 1]
+        for p in range(new_start[i], new_start[i + 1]):
+            while a < a_end and (
+                old_nbr[a] < new_nbr[p]
+                or (
+                    old_nbr[a] == new_nbr[p]
+                    and (
+                        old_shift[a, 0] < new_shift[p, 0]
+                        or (old_shift[a, 0] == new_shift[p, 0] and old_shift[a, 1] < new_shift[p, 1])
+                    )
+                )
+            ):
+                a += 1
+            if (
+                a < a_end
+                and old_nbr[a] == new_nbr[p]
+                and old_shift[a, 0] == new_shift[p, 0]
+                and old_shift[a, 1] == new_shift[p, 1]
+            ):
+                spring[p] = old_spring[a]
+    return spring
+
+
+@njit(**JIT)
+def _max_nonaffine_displacement(x, x0, lam_x, lam_y):
+    """Largest |x_i - lam * x0_i|: displacement since the build beyond the affine box stretch."""
+    d2max = 0.0
+    for i in range(x.shape[0]):
+        dx = x[i, 0] - lam_x * x0[i, 0]
+        dy = x[i, 1] - lam_y * x0[i, 1]
+        d2 = dx * dx + dy * dy
+        if d2 > d2max:
+            d2max = d2
+    return np.sqrt(d2max)
+
+
+def build(positions, radii, box, skin):
+    """Neighbour list ``(row_start [n+1], nbr [m] uint32, shift [m, 2] int32)`` for the state."""
+    rc = 2.0 * float(radii.max()) + skin
+    ncx, ncy = int(box[0] // rc), int(box[1] // rc)
+    if ncx >= 3 and ncy >= 3:
+        return _build_cells(positions, radii, box, skin, ncx, ncy)
+    kx, ky = int(np.ceil(rc / box[0])) + 1, int(np.ceil(rc / box[1])) + 1
+    return _build_brute(positions, radii, box, skin, kx, ky)
+
+
+class NeighborList:
+    """Half Verlet list with skin, rebuilt only when the displacement criterion says so."""
+
+    def __init__(self, skin: float):
+        if not skin > 0:
+            raise ValueError(f"neighbour skin must be > 0, got {skin}")
+        self.skin = float(skin)
+        self.row_start = np.zeros(1, np.int64)
+        self.nbr = np.zeros(0, np.uint32)
+        self.shift = np.zeros((0, 2), np.int32)
+        self.x0 = None
+        self.box0 = None
+        self.reach = 0.0
+        self.builds = 0
+
+    def rebuild(self, positions, radii, box, spring=None):
+        """Rebuild at the current positions; returns the springs carried onto the new list."""
+        row_start, nbr, shift = build(positions, radii, box, self.skin)
+        new_spring = None
+        if spring is not None:
+            new_spring = _carry_springs(
+                self.row_start, self.nbr, self.shift, spring, row_start, nbr, shift
+            )
+        self.row_start, self.nbr, self.shift = row_start, nbr, shift
+        self.x0 = positions.copy()
+        self.box0 = np.array(box, dtype=float)
+        self.reach = 2.0 * float(radii.max()) + self.skin
+        self.builds += 1
+        return new_spring
+
+    def stale(self, positions, box) -> bool:
+        """True when a pair outside the list could now be touching."""
+        if self.x0 is None or self.x0.shape != positions.shape:
+            return True
+        lam_x, lam_y = box[0] / self.box0[0], box[1] / self.box0[1]
+        d = _max_nonaffine_displacement(positions, self.x0, lam_x, lam_y)
+        return 2.0 * d + self.reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0)) >= self.skin

@@ -1,0 +1,365 @@
+"""``Simulation``: the public wrapper that checks inputs, owns work arrays and calls the kernels."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .conventions import box_from_strain, pressure_shear, strain_from_box
+from .engine import _config as cfg
+from .engine.forces import _affine_slip, _incidence
+from .engine.integrate import _fire_run, _md_run
+from .engine.neighbors import NeighborList, _carry_springs
+from .engine.observables import _contacts
+from .state import ContactLaw, State
+
+# Below this many particles the parallel kernels cost more than they save.
+PARALLEL_MIN_PARTICLES = 2000
+
+
+class SimulationError(RuntimeError):
+    """A run that cannot go on (unstable time step, blow-up); the message says why."""
+
+
+def stability_dt(state: State, law: ContactLaw) -> float:
+    """2 / omega_max of the stiffest pair: omega^2 = 2 kn / m_min, or 6 kt / m_min for the
+    coupled tangential-rotational mode of two equal disks (I = m a^2 / 2)."""
+    m_min = float(state.masses.min())
+    stiff = 2.0 * law.kn
+    if law.frictional:
+        stiff = max(stiff, 6.0 * law.kt)
+    return 2.0 / math.sqrt(stiff / m_min)
+
+
+DT_FRACTION = 0.05  # default MD step in units of sqrt(m_min / kn): 1/28 of the pair bound
+
+
+def default_dt(state: State, law: ContactLaw) -> float:
+    return DT_FRACTION * math.sqrt(float(state.masses.min()) / law.kn)
+
+
+@dataclass
+class RelaxResult:
+    """Outcome of a FIRE relaxation. ``status`` is 'converged', 'max_iter', 'stalled' or
+    'nonfinite'; ``residual`` the largest |F| or |T|/a, ``mean_fn`` the mean normal force."""
+
+    status: str
+    iterations: int
+    residual: float
+    mean_fn: float
+    contacts: int
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+
+_STATUS = {cfg.STATUS_CONVERGED: "converged", cfg.STATUS_MAX_ITER: "max_iter",
+           cfg.STATUS_STALLED: "stalled", cfg.STATUS_NONFINITE: "nonfinite"}
+
+
+@dataclass
+class FireParams:
+    """FIRE 2.0 parameters (Guenole et al., Comput. Mater. Sci. 175, 109584, 2020, Table 1),
+    time steps in units of sqrt(m_min / kn)."""
+
+    dt_start: float = 0.1
+    dt_max: float = 1.0
+    dt_min: float = 0.002
+    f_inc: float = 1.1
+    f_dec: float = 0.5
+    alpha0: float = 0.25
+    f_alpha: float = 0.99
+    n_delay: int = 20
+    n_neg_max: int = 2000
+
+
+@dataclass
+class Contacts:
+    """Touching pairs. ``branch [c, 2]`` is l = x_j - x_i (image included), ``normal`` = l/|l|,
+    ``fn`` = kn * overlap, ``ft`` = kt * spring; the force on i is -fn n + ft t."""
+
+    i: np.ndarray
+    j: np.ndarray
+    shift: np.ndarray
+    branch: np.ndarray
+    overlap: np.ndarray
+    fn: np.ndarray
+    ft: np.ndarray
+    sliding: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return len(self.i)
+
+    @property
+    def length(self) -> np.ndarray:
+        return np.sqrt(np.sum(self.branch**2, axis=1))
+
+    @property
+    def normal(self) -> np.ndarray:
+        return self.branch / self.length[:, None]
+
+    @property
+    def tangent(self) -> np.ndarray:
+        n = self.normal
+        return np.stack([-n[:, 1], n[:, 0]], axis=1)
+
+    @property
+    def angle(self) -> np.ndarray:
+        """Contact angle alpha in (-pi, pi] from the x axis."""
+        return np.arctan2(self.branch[:, 1], self.branch[:, 0])
+
+    def force_on_i(self) -> np.ndarray:
+        return -self.fn[:, None] * self.normal + self.ft[:, None] * self.tangent
+
+
+class Simulation:
+    """A packing with its contact law, neighbour list and integrators.
+
+    >>> sim = Simulation(state, ContactLaw(kn=1, kt=0.5, mu=1))
+    >>> result = sim.relax(ftol=1e-6)
+    >>> sim.observables()["P"]
+    """
+
+    def __init__(self, state: State, law: ContactLaw, skin: float | None = None,
+                 threads: int = 1, fire: FireParams | None = None):
+        self.state = state
+        self.law = law
+        self.fire_params = fire or FireParams()
+        self.skin = float(skin) if skin is not None else 0.3 * float(np.mean(state.radii))
+        self.threads = int(threads)
+        if self.threads < 1:
+            raise ValueError(f"threads must be >= 1, got {threads}")
+        n = state.n
+        self.force = np.zeros((n, 2))
+        self.torque = np.zeros(n)
+        self.disp = np.zeros((n, 2))
+        self.dtheta = np.zeros(n)
+        self.flags = np.zeros(2, np.int64)  # [half kick pending, forces current]
+        self.nlist = NeighborList(self.skin)
+        self.spring = np.zeros(0)
+        self._law_array = law.as_array()
+        self.force_evaluations = 0
+        self._rebuild(from_state=True)
+
+    # -- neighbour list -------------------------------------------------------------------
+    @property
+    def parallel(self) -> bool:
+        return self.threads > 1 and self.state.n >= PARALLEL_MIN_PARTICLES
+
+    def _rebuild(self, from_state: bool = False):
+        s = self.state
+        if from_state:
+            self.nlist.rebuild(s.positions, s.radii, s.box)
+            self.spring = self._springs_from_history()
+        else:
+            carried = self.nlist.rebuild(s.positions, s.radii, s.box,
+                                         self.spring if self.law.frictional else None)
+            self.spring = carried if carried is not None else np.zeros(len(self.nlist.nbr))
+        if self.parallel:
+            self._inc_start, self._inc_entries = _incidence(self.nlist.row_start, self.nlist.nbr, s.n)
+            self._pair_f = np.zeros((len(self.nlist.nbr), 3))
+        else:
+            self._inc_start = np.zeros(1, np.int64)
+            self._inc_entries = np.zeros(0, np.int64)
+            self._pair_f = np.zeros((0, 3))
+
+    def _springs_from_history(self) -> np.ndarray:
+        """Map the state's contact history onto the list entries."""
+        s = self.state
+        m = len(self.nlist.nbr)
+        if not self.law.frictional or len(s.contact_pairs) == 0:
+            return np.zeros(m)
+        pairs, shifts = s.contact_pairs, s.contact_shifts
+        order = np.lexsort((shifts[:, 1], shifts[:, 0], pairs[:, 1], pairs[:, 0]))
+        pairs, shifts, values = pairs[order], shifts[order], s.tangential_spring[order]
+        start = np.zeros(s.n + 1, np.int64)
+        np.add.at(start, pairs[:, 0] + 1, 1)
+        start = np.cumsum(start)
+        return _carry_springs(start, pairs[:, 1].astype(np.uint32), shifts.astype(np.int32),
+                              values, self.nlist.row_start, self.nlist.nbr, self.nlist.shift)
+
+    def _ensure_list(self):
+        s = self.state
+        if self.nlist.stale(s.positions, s.box):
+            self._rebuild()
+
+    def _kernel_args(self):
+        s, nl = self.state, self.nlist
+        return (s.positions, s.velocities, s.angular_velocities, self.force, self.torque,
+                s.masses, s.inertia, s.radii, s.box, nl.row_start, nl.nbr, nl.shift, self.spring,
+                self.disp, self.dtheta, nl.x0, nl.box0, nl.reach, nl.skin, self._law_array,
+                self.law.frictional, self.law.damped, self.parallel, self._inc_start,
+                self._inc_entries, self._pair_f, self.flags)
+
+    def _threads(self):
+        if self.parallel:
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+
+    # -- dynamics -------------------------------------------------------------------------
+    def compute_forces(self):
+        """Forces and torques at the current state (advancing springs by pending slips)."""
+        self.flags[1] = 0
+        self.run_md(0, dt=default_dt(self.state, self.law))
+        return self.force, self.torque
+
+    def check_dt(self, dt: float):
+        bound = stability_dt(self.state, self.law)
+        if not (dt > 0 and math.isfinite(dt)):
+            raise SimulationError(f"time step must be > 0, got {dt}")
+        if dt >= bound:
+            raise SimulationError(
+                f"time step {dt:.6g} is at or above the stability bound {bound:.6g} = 2/omega_max "
+                f"of the stiffest pair (omega_max^2 = max(2 kn, 6 kt)/m_min)")
+
+    def run_md(self, nsteps: int, dt: float | None = None, background_damping: float = 0.0) -> int:
+        """Velocity Verlet for ``nsteps``; returns the number of neighbour-list builds."""
+        dt = default_dt(self.state, self.law) if dt is None else float(dt)
+        self.check_dt(dt)
+        builds0 = self.nlist.builds
+        self._ensure_list()
+        self._threads()
+        done = 0
+        while True:
+            status, k = _md_run(nsteps - done, dt, background_damping, *self._kernel_args())
+            done += k
+            self.force_evaluations += k
+            if status == cfg.STATUS_NONFINITE:
+                raise SimulationError(
+                    f"MD blew up at step {done}: non-finite velocities (dt = {dt:.6g}, "
+                    f"stability bound {stability_dt(self.state, self.law):.6g})")
+            if status == cfg.STATUS_DONE:
+                break
+            self._rebuild()
+        return self.nlist.builds - builds0
+
+    def relax(self, ftol: float = 1e-6, max_iter: int = 100_000, ftol_abs: float = 0.0,
+              reset: bool = True) -> RelaxResult:
+        """FIRE 2.0 to ``max(|F|, |T|/a) <= max(ftol * <|f_n|>, ftol_abs)``.
+
+        Starts from rest (``reset``). Never loops past ``max_iter`` iterations.
+        """
+        p = self.fire_params
+        unit = math.sqrt(float(self.state.masses.min()) / self.law.kn)
+        if reset:
+            self.state.velocities[:] = 0.0
+            self.state.angular_velocities[:] = 0.0
+        fire = np.array([p.dt_start * unit, p.alpha0, 0.0, 0.0, 0.0])
+        params = np.array([p.dt_max * unit, p.dt_min * unit, p.f_inc, p.f_dec, p.alpha0,
+                           p.f_alpha, p.n_delay, p.n_neg_max], dtype=float)
+        out = np.zeros(3)
+        self._ensure_list()
+        self._threads()
+        self.flags[0] = 0
+        while True:
+            it0 = fire[4]
+            status = _fire_run(max_iter, ftol, ftol_abs, fire, params, *self._kernel_args(), out)
+            self.force_evaluations += int(fire[4] - it0)
+            if status != cfg.STATUS_REBUILD:
+                break
+            self._rebuild()
+        return RelaxResult(_STATUS[status], int(fire[4]), float(out[0]), float(out[1]), int(out[2]))
+
+    # -- deformation ----------------------------------------------------------------------
+    @property
+    def strain(self) -> tuple[float, float]:
+        """(eps_v, gamma) of the box relative to the reference box."""
+        return strain_from_box(self.state.box, self.state.box_ref)
+
+    def set_strain(self, eps_v: float, gamma: float):
+        """Affine map of box and positions to the given strain; springs take the affine slip."""
+        s = self.state
+        new_box = box_from_strain(s.box_ref, eps_v, gamma)
+        lam = new_box / s.box
+        self._ensure_list()
+        if self.law.frictional:
+            _affine_slip(s.positions, s.radii, s.box, self.nlist.row_start, self.nlist.nbr,
+                         self.nlist.shift, self.spring, lam[0] - 1.0, lam[1] - 1.0)
+        s.positions *= lam
+        s.box[:] = new_box
+        self.flags[1] = 0
+        self._ensure_list()
+
+    def deform(self, d_eps_v: float, d_gamma: float):
+        eps_v, gamma = self.strain
+        self.set_strain(eps_v + d_eps_v, gamma + d_gamma)
+
+    # -- observables ----------------------------------------------------------------------
+    def contacts(self) -> Contacts:
+        s, nl, law = self.state, self.nlist, self.law
+        self._ensure_list()
+        i, j, shift, branch, overlap, ft, _ = _contacts(
+            s.positions, s.radii, s.box, nl.row_start, nl.nbr, nl.shift, self.spring, law.kn,
+            law.kt, law.frictional)
+        fn = law.kn * overlap
+        sliding = np.abs(ft) >= law.mu * fn * (1.0 - 1e-12) if law.frictional else np.zeros(len(i), bool)
+        return Contacts(i, j, shift, branch, overlap, fn, ft, sliding)
+
+    def sync_history(self):
+        """Write the touching pairs and their springs back into the state."""
+        c = self.contacts()
+        self.state.contact_pairs = np.stack([c.i, c.j], axis=1)
+        self.state.contact_shifts = c.shift.copy()
+        self.state.tangential_spring = (c.ft / self.law.kt) if self.law.frictional else np.zeros(c.count)
+        return c
+
+    def observables(self, contacts: Contacts | None = None) -> dict:
+        """Stress, P, tau, energies, coordination and residual forces of the current state."""
+        s, law = self.state, self.law
+        c = contacts if contacts is not None else self.contacts()
+        f = c.force_on_i()
+        sigma = np.einsum("ci,cj->ij", f, c.branch) / s.volume
+        P, tau = pressure_shear(sigma)
+        energy = 0.5 * law.kn * float(np.sum(c.overlap**2))
+        if law.frictional:
+            energy += 0.5 * float(np.sum(c.ft**2)) / law.kt
+        ke = 0.5 * float(np.sum(s.masses[:, None] * s.velocities**2))
+        ke += 0.5 * float(np.sum(s.inertia * s.angular_velocities**2))
+        rattler = rattlers(s.n, c, 2 if law.frictional else 3)
+        n_nr = int(np.sum(~rattler))
+        keep = ~(rattler[c.i] | rattler[c.j])
+        eps_v, gamma = self.strain
+        force, torque = self.static_residual(c)
+        return {
+            "sigma": sigma, "P": P, "tau": tau, "eps_v": eps_v, "gamma": gamma,
+            "phi": s.packing_fraction, "elastic_energy": energy, "kinetic_energy": ke,
+            "contacts": c.count, "z": 2.0 * c.count / s.n,
+            "z_nonrattler": 2.0 * float(np.sum(keep)) / n_nr if n_nr else 0.0,
+            "rattlers": int(np.sum(rattler)),
+            "max_force": float(np.sqrt(np.max(np.sum(force**2, axis=1)))) if s.n else 0.0,
+            "max_torque": float(np.max(np.abs(torque))) if s.n else 0.0,
+            "mean_fn": float(np.mean(c.fn)) if c.count else 0.0,
+        }
+
+    def static_residual(self, c: Contacts | None = None):
+        """Net static contact force [n, 2] and torque [n] on each particle."""
+        s = self.state
+        c = c if c is not None else self.contacts()
+        f = c.force_on_i()
+        force = np.zeros((s.n, 2))
+        np.add.at(force, c.i, f)
+        np.add.at(force, c.j, -f)
+        torque = np.zeros(s.n)
+        np.add.at(torque, c.i, s.radii[c.i] * c.ft)
+        np.add.at(torque, c.j, s.radii[c.j] * c.ft)
+        return force, torque
+
+
+def rattlers(n: int, c: Contacts, min_contacts: int) -> np.ndarray:
+    """Boolean mask of rattlers: particles left with fewer than ``min_contacts`` force-bearing
+    contacts after iteratively removing such particles."""
+    rattler = np.zeros(n, bool)
+    bearing = c.fn > 0
+    ci, cj = c.i[bearing], c.j[bearing]
+    for _ in range(n + 1):
+        keep = ~(rattler[ci] | rattler[cj])
+        counts = np.bincount(ci[keep], minlength=n) + np.bincount(cj[keep], minlength=n)
+        new = (counts < min_contacts) & ~rattler
+        if not new.any():
+            break
+        rattler |= new
+    return rattler

@@ -1,0 +1,133 @@
+"""The packing's state as plain float64 arrays, and the contact law's parameters.
+
+Units: lengths in the units of the radii, masses from an area density ``rho`` (disk
+``m = rho pi a^2``, moment of inertia ``I = m a^2 / 2``), forces in units of ``kn * length``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ContactLaw:
+    """Hookean normal/tangential springs with Coulomb friction and optional viscous damping.
+
+    ``gamma_n``, ``gamma_t`` are damping rates (1/time) multiplying ``m_eff * v``, as in LAMMPS's
+    gran/hooke/history. With ``mu == 0`` or ``kt == 0`` the law is frictionless: no tangential
+    springs are kept and no rotations are integrated.
+    """
+
+    kn: float = 1.0
+    kt: float = 0.5
+    mu: float = 1.0
+    gamma_n: float = 0.0
+    gamma_t: float = 0.0
+
+    def __post_init__(self):
+        for name in ("kn", "kt", "mu", "gamma_n", "gamma_t"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"contact law: {name} must be finite and >= 0, got {value}")
+        if self.kn <= 0:
+            raise ValueError(f"contact law: kn must be > 0, got {self.kn}")
+
+    @property
+    def frictional(self) -> bool:
+        return self.mu > 0 and self.kt > 0
+
+    @property
+    def damped(self) -> bool:
+        return self.gamma_n > 0 or (self.frictional and self.gamma_t > 0)
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.kn, self.kt, self.mu, self.gamma_n, self.gamma_t])
+
+
+@dataclass
+class State:
+    """A 2D packing of disks in a rectangular periodic box.
+
+    positions ``[n, 2]`` (never wrapped), velocities ``[n, 2]``, angular_velocities ``[n]``,
+    radii, masses, inertia ``[n]``; ``box = [Lx, Ly]`` and the reference box ``box_ref`` from which
+    strain is measured. The contact history is the list of touching pairs ``contact_pairs [c, 2]``
+    with image ``contact_shifts [c, 2]`` (branch vector ``x_j + shift * box - x_i``) and their
+    tangential springs ``tangential_spring [c]``.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    angular_velocities: np.ndarray
+    radii: np.ndarray
+    masses: np.ndarray
+    inertia: np.ndarray
+    box: np.ndarray
+    box_ref: np.ndarray
+    contact_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    contact_shifts: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    tangential_spring: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self):
+        n = len(self.radii)
+        expected = {"positions": (n, 2), "velocities": (n, 2), "angular_velocities": (n,),
+                    "radii": (n,), "masses": (n,), "inertia": (n,), "box": (2,), "box_ref": (2,)}
+        for name, shape in expected.items():
+            arr = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
+            if arr.shape != shape:
+                raise ValueError(f"state: {name} must have shape {list(shape)}, got {list(arr.shape)}")
+            setattr(self, name, arr)
+        self.contact_pairs = np.ascontiguousarray(self.contact_pairs, dtype=np.int64).reshape(-1, 2)
+        self.contact_shifts = np.ascontiguousarray(self.contact_shifts, dtype=np.int64).reshape(-1, 2)
+        self.tangential_spring = np.ascontiguousarray(self.tangential_spring, dtype=np.float64)
+        if not (len(self.contact_pairs) == len(self.contact_shifts) == len(self.tangential_spring)):
+            raise ValueError("state: contact_pairs, contact_shifts and tangential_spring differ in length")
+        if n < 2:
+            raise ValueError(f"state: need at least 2 particles, got {n}")
+        if np.any(self.radii <= 0) or np.any(self.masses <= 0):
+            raise ValueError("state: radii and masses must be > 0")
+        if np.any(self.box <= 0) or np.any(self.box_ref <= 0):
+            raise ValueError("state: box lengths must be > 0")
+
+    @property
+    def n(self) -> int:
+        return len(self.radii)
+
+    @property
+    def volume(self) -> float:
+        return float(self.box[0] * self.box[1])
+
+    @property
+    def packing_fraction(self) -> float:
+        return float(np.pi * np.sum(self.radii**2) / self.volume)
+
+    def copy(self) -> "State":
+        return replace(self, **{k: np.copy(v) for k, v in self.__dict__.items()})
+
+    @classmethod
+    def from_radii(cls, positions, radii, box, density: float = 1.0, box_ref=None) -> "State":
+        """State at rest with disk masses ``rho pi a^2`` and inertia ``m a^2 / 2``."""
+        radii = np.asarray(radii, dtype=float)
+        n = len(radii)
+        masses = density * np.pi * radii**2
+        box = np.asarray(box, dtype=float)
+        return cls(
+            positions=np.asarray(positions, dtype=float), velocities=np.zeros((n, 2)),
+            angular_velocities=np.zeros(n), radii=radii, masses=masses,
+            inertia=0.5 * masses * radii**2, box=box,
+            box_ref=box.copy() if box_ref is None else np.asarray(box_ref, dtype=float),
+        )
+
+
+def random_packing(n: int, phi: float, a_min: float = 0.95, a_max: float = 1.05, seed: int = 0,
+                   aspect: float = 1.0, density: float = 1.0) -> State:
+    """Disks with radii uniform in [a_min, a_max] at uniform random positions (overlaps allowed)."""
+    rng = np.random.default_rng(seed)
+    radii = rng.uniform(a_min, a_max, n)
+    area = np.pi * np.sum(radii**2) / phi
+    lx = math.sqrt(area * aspect)
+    box = np.array([lx, area / lx])
+    positions = rng.uniform(0.0, 1.0, (n, 2)) * box
+    return State.from_radii(positions, radii, box, density=density)
