@@ -90,6 +90,7 @@ class Contacts:
     fn: np.ndarray
     ft: np.ndarray
     sliding: np.ndarray
+    index: np.ndarray | None = None  # list entry of each contact (its spring is spring[index])
 
     @property
     def count(self) -> int:
@@ -197,6 +198,10 @@ class Simulation:
                 self._inc_entries, self._pair_f, self.flags)
 
     def _threads(self):
+        # Start numba's threading layer before any kernel runs: a cached _md_run/_fire_run that
+        # was compiled against cache-loaded callees does not start it on load (numba #8578) and
+        # segfaults without it. numba starts it on load of a sound cache entry anyway.
+        numba.get_num_threads()
         if self.parallel:
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
 
@@ -237,12 +242,17 @@ class Simulation:
             self._rebuild()
         return self.nlist.builds - builds0
 
-    def relax(self, ftol: float = 1e-6, max_iter: int = 100_000, ftol_abs: float = 0.0,
+    def relax(self, ftol: float = 1e-6, max_iter: int = 100_000, ftol_abs: float | None = None,
               reset: bool = True) -> RelaxResult:
         """FIRE 2.0 to ``max(|F|, |T|/a) <= max(ftol * <|f_n|>, ftol_abs)``.
 
-        Starts from rest (``reset``). Never loops past ``max_iter`` iterations.
+        The relative criterion follows the stress level; the absolute floor (default
+        ``ftol * 1e-8 * kn * <a>``, i.e. pressures below ~1e-8 kn count as zero) ends the
+        relaxation of a packing that unjams. Starts from rest (``reset``). Never loops past
+        ``max_iter`` iterations.
         """
+        if ftol_abs is None:
+            ftol_abs = ftol * 1e-8 * self.law.kn * float(np.mean(self.state.radii))
         p = self.fire_params
         unit = math.sqrt(float(self.state.masses.min()) / self.law.kn)
         if reset:
@@ -292,19 +302,21 @@ class Simulation:
     def contacts(self) -> Contacts:
         s, nl, law = self.state, self.nlist, self.law
         self._ensure_list()
-        i, j, shift, branch, overlap, ft, _ = _contacts(
+        i, j, shift, branch, overlap, ft, index = _contacts(
             s.positions, s.radii, s.box, nl.row_start, nl.nbr, nl.shift, self.spring, law.kn,
             law.kt, law.frictional)
         fn = law.kn * overlap
         sliding = np.abs(ft) >= law.mu * fn * (1.0 - 1e-12) if law.frictional else np.zeros(len(i), bool)
-        return Contacts(i, j, shift, branch, overlap, fn, ft, sliding)
+        return Contacts(i, j, shift, branch, overlap, fn, ft, sliding, index)
 
     def sync_history(self):
         """Write the touching pairs and their springs back into the state."""
         c = self.contacts()
         self.state.contact_pairs = np.stack([c.i, c.j], axis=1)
         self.state.contact_shifts = c.shift.copy()
-        self.state.tangential_spring = (c.ft / self.law.kt) if self.law.frictional else np.zeros(c.count)
+        # the springs themselves: ft / kt would round them for kt not a power of two
+        self.state.tangential_spring = (self.spring[c.index].copy() if self.law.frictional
+                                        else np.zeros(c.count))
         return c
 
     def observables(self, contacts: Contacts | None = None) -> dict:

@@ -1,0 +1,430 @@
+"""HDF5 checkpoints: one file per stage holding the packing, its contact history, the contact law,
+per-step series, analysis results and provenance. The layout is described in docs/checkpoint.md.
+
+Writes are atomic: the file is written to ``.NAME.PID.TOKEN.tmp`` in the same folder, flushed,
+fsynced and renamed onto ``NAME``, so a crash (exception or kill) never leaves a half-written file
+under the final name and never replaces a good checkpoint with a bad one. Non-finite values in the
+state, contacts or series are refused before anything is written.
+
+Reading problems (missing file, not HDF5, truncated, not a granmod checkpoint, wrong version,
+missing or malformed dataset) raise ``CheckpointError`` with one line naming the file and the
+problem, never an h5py traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from . import __version__
+from .conventions import STRAIN_DEFINITION, STRESS_SIGN, UNITS
+from .errors import CheckpointError
+from .state import ContactLaw, State
+
+FORMAT = "granmod-checkpoint"
+FORMAT_VERSION = 1
+
+# Arrays with at least this many elements are chunked and compressed; smaller ones (box, law,
+# short series) stay contiguous, where a chunk index would cost more than it saves.
+COMPRESS_MIN_ELEMENTS = 64
+# Chunks of at most 512 KiB: large enough for gzip to work well, small enough that reading a
+# slice of an N = 1e6 state does not inflate much more than it needs (HDF5's chunk cache is 1 MiB).
+CHUNK_BYTES = 512 * 1024
+GZIP_LEVEL = 4
+
+# (dataset, State field, shape, kind): "n" is bound by /state/positions, "c" by /contacts/pairs.
+# Float arrays must be float64 (checkpoints round-trip bitwise); integer arrays may be any
+# integer type and are read as int64.
+ARRAYS = (
+    ("/state/positions", "positions", ("n", 2), "f"),
+    ("/state/velocities", "velocities", ("n", 2), "f"),
+    ("/state/angular_velocities", "angular_velocities", ("n",), "f"),
+    ("/state/radii", "radii", ("n",), "f"),
+    ("/state/masses", "masses", ("n",), "f"),
+    ("/state/inertia", "inertia", ("n",), "f"),
+    ("/state/box", "box", (2,), "f"),
+    ("/state/box_ref", "box_ref", (2,), "f"),
+    ("/contacts/pairs", "contact_pairs", ("c", 2), "i"),
+    ("/contacts/shifts", "contact_shifts", ("c", 2), "i"),
+    ("/contacts/tangential_spring", "tangential_spring", ("c",), "f"),
+)
+LAW_ATTRS = ("kn", "kt", "mu", "gamma_n", "gamma_t")
+REQUIRED_ATTRS = ("stage", "stage_index", "config_hash", "complete")
+
+
+@dataclass
+class Checkpoint:
+    """A loaded checkpoint. ``attrs`` are the root attributes (str/int/bool), ``params`` the
+    stage parameters (from ``params_json``), ``series`` name -> array, ``analysis`` a nested dict,
+    ``progress`` the attributes of /progress (empty for a complete stage)."""
+
+    path: Path
+    state: State
+    law: ContactLaw
+    attrs: dict = field(default_factory=dict)
+    params: dict = field(default_factory=dict)
+    series: dict = field(default_factory=dict)
+    analysis: dict = field(default_factory=dict)
+    progress: dict = field(default_factory=dict)
+
+    def simulation(self, threads: int = 1, skin: float | None = None):
+        """A Simulation of a copy of the state (springs from the contact history); the checkpoint
+        itself stays as loaded."""
+        from .simulation import Simulation  # numba: only when a simulation is wanted
+
+        return Simulation(self.state.copy(), self.law, skin=skin, threads=threads)
+
+
+# -- shared validation --------------------------------------------------------------------------
+
+def _shape_text(shape) -> str:
+    return "[" + ", ".join(str(d) for d in shape) + "]"
+
+
+def _array_problem(name: str, shape: tuple, dtype: np.dtype, spec: tuple, kind: str,
+                   dims: dict) -> str | None:
+    """Why an array does not fit its spec (binding "n"/"c" in ``dims`` on first sight), or None."""
+    if kind == "f" and dtype != np.float64:
+        return f"{name} has dtype {dtype}, expected float64"
+    if kind == "i" and dtype.kind not in "iu":
+        return f"{name} has dtype {dtype}, expected int64"
+    expected = []
+    for axis, want in enumerate(spec):
+        if isinstance(want, str) and want not in dims and len(shape) == len(spec):
+            dims[want] = shape[axis]
+        expected.append(dims.get(want, want))
+    if tuple(shape) != tuple(expected):
+        return f"{name} has shape {_shape_text(shape)}, expected {_shape_text(expected)}"
+    return None
+
+
+def _nonfinite(arr: np.ndarray) -> bool:
+    return arr.dtype.kind in "fc" and not bool(np.all(np.isfinite(arr)))
+
+
+def _pairs_problem(pairs: np.ndarray, n: int) -> str | None:
+    if len(pairs) and (pairs.min() < 0 or pairs.max() >= n):
+        return f"/contacts/pairs has particle indices outside [0, {n})"
+    # the engine's half list has i <= j; a pair stored the other way round would silently lose
+    # its spring when the simulation resumes
+    if np.any(pairs[:, 0] > pairs[:, 1]):
+        return "/contacts/pairs has pairs (i, j) with i > j"
+    return None
+
+
+# -- writing ------------------------------------------------------------------------------------
+
+def _chunk_shape(shape: tuple, itemsize: int) -> tuple:
+    """Chunks along the first axis of at most CHUNK_BYTES (whole rows)."""
+    row = itemsize * int(np.prod(shape[1:], dtype=np.int64))
+    rows = max(1, min(shape[0], CHUNK_BYTES // max(row, 1)))
+    return (rows,) + tuple(shape[1:])
+
+
+def _write_array(group: h5py.Group, name: str, data: np.ndarray) -> h5py.Dataset:
+    data = np.asarray(data)  # not ascontiguousarray: that turns 0-d scalars into [1] arrays
+    if data.ndim >= 1 and data.size >= COMPRESS_MIN_ELEMENTS:
+        return group.create_dataset(
+            name, data=data, chunks=_chunk_shape(data.shape, data.dtype.itemsize),
+            compression="gzip", compression_opts=GZIP_LEVEL, shuffle=True, fletcher32=True)
+    return group.create_dataset(name, data=data)
+
+
+def _check_key(key, where: str) -> str:
+    if not isinstance(key, str) or not key or "/" in key or key in (".", ".."):
+        raise ValueError(f"{where}: key {key!r} must be a non-empty string without '/'")
+    return key
+
+
+def _analysis_value(value, where: str):
+    """The array to store for one analysis leaf (str -> string dataset, None -> empty dataset)."""
+    if isinstance(value, str) or value is None:
+        return value
+    if isinstance(value, (bool, int, float, np.number, np.bool_)):
+        return np.asarray(value)
+    arr = np.asarray(value) if isinstance(value, (list, tuple, np.ndarray)) else None
+    if arr is not None and arr.dtype.kind in "biufc":
+        return arr
+    if arr is not None and arr.dtype.kind == "U":
+        return np.array(arr.tolist(), dtype=h5py.string_dtype())
+    raise TypeError(f"{where}: cannot store a value of type {type(value).__name__}")
+
+
+def _prepare_analysis(tree: dict, where: str = "/analysis") -> dict:
+    """Validate the nested dict and turn its leaves into storable values, before any writing."""
+    if not isinstance(tree, dict):
+        raise TypeError(f"{where}: expected a dict, got {type(tree).__name__}")
+    out = {}
+    for key, value in tree.items():
+        sub = f"{where}/{_check_key(key, where)}"
+        group = isinstance(value, dict)
+        out[key] = _prepare_analysis(value, sub) if group else _analysis_value(value, sub)
+    return out
+
+
+def _write_analysis(group: h5py.Group, tree: dict):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            _write_analysis(group.create_group(key, track_order=True), value)
+        elif isinstance(value, str):
+            group.create_dataset(key, data=value, dtype=h5py.string_dtype())
+        elif value is None:
+            group.create_dataset(key, data=h5py.Empty("f8"))
+        else:
+            _write_array(group, key, value)
+
+
+def _attr_value(value, where: str):
+    if isinstance(value, (str, bool, int, float, np.bool_, np.integer, np.floating)):
+        return np.bool_(value) if isinstance(value, bool) else value
+    raise TypeError(f"{where}: cannot store a value of type {type(value).__name__} as an attribute")
+
+
+def _fsync_path(path: Path, directory: bool = False):
+    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def save_checkpoint(path, state: State, law: ContactLaw, *, stage: str, stage_index: int,
+                    config_hash: str, experiment_toml: str = "", params: dict | None = None,
+                    series: dict[str, np.ndarray] | None = None, analysis: dict | None = None,
+                    rng_state: str = "", complete: bool = True,
+                    progress: dict | None = None) -> Path:
+    """Write a checkpoint atomically; returns the path.
+
+    ``state`` should carry the contact history (``Simulation.sync_history()``). ``series`` holds
+    per-step arrays ``[k]`` (or ``[k, 2, 2]`` stress tensors); ``analysis`` a nested dict (dict ->
+    group, array or number -> dataset, str -> string dataset, None -> empty dataset);
+    ``progress`` the attributes of an in-progress checkpoint (e.g. ``{"step": 120}``, with
+    ``complete=False``). ``params`` must be JSON-serialisable (pydantic: ``model_dump(mode="json")``).
+
+    Raises ValueError (and touches no file) on non-finite values in the state, contacts or series,
+    or on arrays of the wrong shape; TypeError on values that cannot be stored.
+    """
+    path = Path(path)
+    refuse = f"refusing to write checkpoint {path}"
+
+    arrays, dims = {}, {}
+    for name, attr, spec, kind in ARRAYS:
+        arr = np.asarray(getattr(state, attr))
+        problem = _array_problem(name, arr.shape, arr.dtype, spec, kind, dims)
+        if problem is None and _nonfinite(arr):
+            problem = f"{name} has non-finite values"
+        if problem:
+            raise ValueError(f"{refuse}: {problem}")
+        arrays[name] = arr.astype(np.int64, copy=False) if kind == "i" else arr
+    problem = _pairs_problem(arrays["/contacts/pairs"], dims["n"])
+    if problem:
+        raise ValueError(f"{refuse}: {problem}")
+
+    series_arrays = {}
+    for name, values in (series or {}).items():
+        _check_key(name, "/series")
+        arr = np.asarray(values)
+        if arr.dtype.kind not in "biufc" or arr.ndim < 1:
+            raise ValueError(f"{refuse}: /series/{name} must be a numeric array of at least 1 "
+                             f"dimension, got dtype {arr.dtype} and shape {_shape_text(arr.shape)}")
+        if _nonfinite(arr):
+            raise ValueError(f"{refuse}: /series/{name} has non-finite values")
+        series_arrays[name] = arr
+
+    tree = _prepare_analysis(analysis or {})
+    progress_attrs = {_check_key(k, "/progress"): _attr_value(v, f"/progress/{k}")
+                      for k, v in (progress or {}).items()}
+    try:
+        params_json = json.dumps(params or {}, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{refuse}: params are not JSON-serialisable: {exc}") from None
+    root_attrs = {
+        "format": FORMAT,
+        "format_version": np.int64(FORMAT_VERSION),
+        "stage": str(stage),
+        "stage_index": np.int64(stage_index),
+        "config_hash": str(config_hash),
+        "params_json": params_json,
+        "experiment_toml": str(experiment_toml),
+        "granmod_version": __version__,
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "rng_state": str(rng_state),
+        "complete": np.bool_(complete),
+        "units": UNITS,
+        "sign_convention": STRESS_SIGN,
+        "strain_definition": STRAIN_DEFINITION,
+    }
+    law_attrs = {name: float(getattr(law, name)) for name in LAW_ATTRS}
+
+    folder = path.parent
+    if not folder.is_dir():
+        raise FileNotFoundError(f"cannot write checkpoint {path}: folder {folder} does not exist")
+    tmp = folder / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs.update(root_attrs)
+            for name, arr in arrays.items():
+                group_name, leaf = name.rsplit("/", 1)
+                _write_array(f.require_group(group_name), leaf, arr)
+            f.create_group("law").attrs.update(law_attrs)
+            g = f.create_group("series", track_order=True)
+            for name, arr in series_arrays.items():
+                _write_array(g, name, arr)
+            _write_analysis(f.create_group("analysis", track_order=True), tree)
+            f.create_group("progress").attrs.update(progress_attrs)
+            f.flush()
+        _fsync_path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_path(folder, directory=True)
+    return path
+
+
+# -- reading ------------------------------------------------------------------------------------
+
+def _decode(value):
+    """An HDF5 attribute value as a plain Python value."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8", "replace")
+    if isinstance(value, np.ndarray):
+        return [_decode(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _open(path: Path) -> h5py.File:
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such file")
+    if path.is_dir():
+        raise CheckpointError(f"{path}: is a folder, not a checkpoint file")
+    if not os.access(path, os.R_OK):
+        raise CheckpointError(f"{path}: permission denied")
+    try:
+        return h5py.File(path, "r")
+    except OSError:
+        raise CheckpointError(f"{path}: not a readable HDF5 file (truncated or corrupt?)") from None
+
+
+def _root_attrs(f: h5py.File, path: Path) -> dict:
+    attrs = {key: _decode(f.attrs[key]) for key in f.attrs}
+    if "format" not in attrs:
+        raise CheckpointError(f"{path}: not a granmod checkpoint (no format attribute)")
+    if attrs["format"] != FORMAT:
+        raise CheckpointError(f"{path}: not a granmod checkpoint (format is {attrs['format']!r})")
+    version = attrs.get("format_version")
+    if version != FORMAT_VERSION or isinstance(version, bool):
+        raise CheckpointError(f"{path}: unsupported format_version {version!r} "
+                              f"(this granmod reads version {FORMAT_VERSION})")
+    for key in REQUIRED_ATTRS:
+        if key not in attrs:
+            raise CheckpointError(f"{path}: missing root attribute {key}")
+    return attrs
+
+
+def _dataset(f: h5py.File, name: str, path: Path) -> h5py.Dataset:
+    obj = f.get(name)
+    if obj is None:
+        raise CheckpointError(f"{path}: missing dataset {name}")
+    if not isinstance(obj, h5py.Dataset):
+        raise CheckpointError(f"{path}: {name} is not a dataset")
+    return obj
+
+
+def _read_analysis(group: h5py.Group) -> dict:
+    out: dict[str, Any] = {}
+    for key, obj in group.items():
+        if isinstance(obj, h5py.Group):
+            out[key] = _read_analysis(obj)
+        elif obj.shape is None:  # HDF5 null dataspace
+            out[key] = None
+        elif h5py.check_string_dtype(obj.dtype) is not None:
+            value = obj.asstr()[()]
+            out[key] = value if isinstance(value, str) else [str(v) for v in value.tolist()]
+        else:
+            value = obj[()]
+            out[key] = value.item() if isinstance(value, np.generic) else value
+    return out
+
+
+def _read(f: h5py.File, path: Path) -> Checkpoint:
+    attrs = _root_attrs(f, path)
+    arrays, dims = {}, {}
+    for name, attr, spec, kind in ARRAYS:
+        ds = _dataset(f, name, path)
+        problem = _array_problem(name, ds.shape, ds.dtype, spec, kind, dims)
+        if problem:
+            raise CheckpointError(f"{path}: {problem}")
+        arr = ds[()]
+        if _nonfinite(arr):
+            raise CheckpointError(f"{path}: {name} has non-finite values")
+        arrays[attr] = arr.astype(np.int64, copy=False) if kind == "i" else arr
+    problem = _pairs_problem(arrays["contact_pairs"], dims["n"])
+    if problem:
+        raise CheckpointError(f"{path}: {problem}")
+    try:
+        state = State(**arrays)
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: {exc}") from None  # "state: ..." from State
+
+    law_group = f.get("/law")
+    if not isinstance(law_group, h5py.Group):
+        raise CheckpointError(f"{path}: missing group /law")
+    values = {}
+    for name in LAW_ATTRS:
+        if name not in law_group.attrs:
+            raise CheckpointError(f"{path}: missing attribute {name} of /law")
+        values[name] = _decode(law_group.attrs[name])
+    try:
+        law = ContactLaw(**{k: float(v) for k, v in values.items()})
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: invalid /law: {exc}") from None
+
+    try:
+        params = json.loads(attrs.get("params_json") or "{}")
+    except (TypeError, ValueError):
+        raise CheckpointError(f"{path}: root attribute params_json is not valid JSON") from None
+
+    series = {}
+    group = f.get("/series")
+    if isinstance(group, h5py.Group):
+        series = {name: ds[()] for name, ds in group.items() if isinstance(ds, h5py.Dataset)}
+    group = f.get("/analysis")
+    analysis = _read_analysis(group) if isinstance(group, h5py.Group) else {}
+    group = f.get("/progress")
+    progress = {}
+    if isinstance(group, h5py.Group):
+        progress = {key: _decode(group.attrs[key]) for key in group.attrs}
+    return Checkpoint(path, state, law, attrs, params, series, analysis, progress)
+
+
+def load_checkpoint(path) -> Checkpoint:
+    """Read a checkpoint written by ``save_checkpoint``; CheckpointError if it is not one."""
+    path = Path(path)
+    f = _open(path)
+    try:
+        with f:
+            return _read(f, path)
+    except (OSError, RuntimeError):  # a damaged chunk (checksum) or object header found on reading
+        raise CheckpointError(f"{path}: not a readable HDF5 file (truncated or corrupt?)") from None
+
+
+def read_attrs(path) -> dict:
+    """Only the root attributes (cheap: for hash and completeness checks)."""
+    path = Path(path)
+    f = _open(path)
+    try:
+        with f:
+            return _root_attrs(f, path)
+    except (OSError, RuntimeError):
+        raise CheckpointError(f"{path}: not a readable HDF5 file (truncated or corrupt?)") from None

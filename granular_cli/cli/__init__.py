@@ -1,0 +1,1 @@
+"""The ``granmod`` command line: thin commands that parse, call one library function, render."""

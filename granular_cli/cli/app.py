@@ -1,0 +1,49 @@
+"""The typer application and the pieces every command shares."""
+
+from __future__ import annotations
+
+import functools
+import sys
+
+import typer
+from rich.console import Console
+
+from ..errors import InputError
+
+app = typer.Typer(
+    name="granmod",
+    help="Elasticity of dense granular packings: protocols, moduli, theory.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+bench_app = typer.Typer(help="Benchmarks: speed, accuracy against run time, stability.",
+                        no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+console = Console()
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+def fail(message: str, code: int = 2):
+    """Print a one-line error (per line of ``message``) to stderr and exit with ``code``."""
+    for line in str(message).splitlines() or [""]:
+        err_console.print(f"error: {line}", markup=False)
+    raise typer.Exit(code)
+
+
+def handle_errors(func):
+    """Turn InputError into its message on stderr and exit code 2, without a traceback."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except InputError as exc:
+            fail(str(exc))
+
+    return wrapper
+
+
+def is_tty() -> bool:
+    return sys.stdout.isatty()

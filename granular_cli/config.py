@@ -1,0 +1,187 @@
+"""Experiment files: pydantic models of the TOML, and validation errors as one line per problem.
+
+An experiment is ``[system]``, ``[contact]``, ``[run]`` and an ordered ``[[stages]]`` list whose
+items are validated by the params model of the stage named by their ``type`` (a discriminated
+union over the installed stages).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from functools import cache
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
+
+from .errors import ConfigError
+from .stages import available_stages
+from .state import ContactLaw
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class UniformRadii(Strict):
+    distribution: Literal["uniform"] = "uniform"
+    a_min: float = Field(0.95, gt=0)
+    a_max: float = Field(1.05, gt=0)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if self.a_min > self.a_max:
+            raise ValueError(f"a_min ({self.a_min}) must not exceed a_max ({self.a_max})")
+        return self
+
+
+class BidisperseRadii(Strict):
+    distribution: Literal["bidisperse"]
+    a_small: float = Field(0.5, gt=0, description="radius of the small disks")
+    size_ratio: float = Field(1.4, ge=1, description="large / small radius")
+    fraction_small: float = Field(0.5, ge=0, le=1, description="number fraction of small disks")
+
+
+class SystemConfig(Strict):
+    n: int = Field(ge=2, description="number of disks")
+    radii: Annotated[Union[UniformRadii, BidisperseRadii], Field(discriminator="distribution")] = UniformRadii()
+    density: float = Field(1.0, gt=0, description="area density: disk mass rho pi a^2")
+    seed: int = Field(0, ge=0)
+    aspect: float = Field(1.0, gt=0, description="box aspect ratio Lx / Ly")
+
+
+class ContactConfig(Strict):
+    kn: float = Field(1.0, gt=0)
+    kt: float = Field(0.5, ge=0)
+    mu: float = Field(1.0, ge=0)
+    gamma_n: float = Field(0.0, ge=0, description="normal viscous damping rate (1/time)")
+    gamma_t: float = Field(0.0, ge=0, description="tangential viscous damping rate (1/time)")
+
+    def law(self) -> ContactLaw:
+        return ContactLaw(self.kn, self.kt, self.mu, self.gamma_n, self.gamma_t)
+
+
+class RunConfig(Strict):
+    output: str = Field("runs/experiment", description="output directory (relative to the working directory)")
+    checkpoint_every_steps: int = Field(20, ge=1, description="in-progress checkpoint every K steps")
+    checkpoint_every_seconds: float = Field(60.0, gt=0, description="... or every T seconds")
+    threads: int = Field(1, ge=1, description="numba threads")
+
+
+class ExperimentBase(Strict):
+    system: SystemConfig
+    contact: ContactConfig = ContactConfig()
+    run: RunConfig = RunConfig()
+
+
+@cache
+def experiment_model() -> type[BaseModel]:
+    """The full experiment model over the installed stages (a discriminated union)."""
+    params = tuple(stage.params for stage in available_stages().values())
+    stage_union = Annotated[Union[params], Field(discriminator="type")] if len(params) > 1 else params[0]
+    return create_model("Experiment", __base__=ExperimentBase,
+                        stages=(list[stage_union], Field(min_length=1)))
+
+
+def json_schema() -> dict:
+    return experiment_model().model_json_schema()
+
+
+def _loc(loc: tuple, stage_types: list[str]) -> str:
+    """TOML key path of an error location, without pydantic's union tags."""
+    out: list[str] = []
+    parts = list(loc)
+    k = 0
+    while k < len(parts):
+        part = parts[k]
+        if isinstance(part, int):
+            out[-1] = f"{out[-1]}[{part}]" if out else f"[{part}]"
+            # in a stage list, pydantic inserts the discriminator value next
+            if k + 1 < len(parts) and parts[k + 1] in stage_types:
+                k += 1
+        elif part in ("UniformRadii", "BidisperseRadii", "uniform", "bidisperse") and out and out[-1] == "radii":
+            pass
+        else:
+            out.append(str(part))
+        k += 1
+    return ".".join(out) or "(top level)"
+
+
+def _format_errors(path: str, exc: ValidationError) -> list[str]:
+    types = list(available_stages())
+    lines = []
+    for err in exc.errors():
+        msg = err["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, "):]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        if err["type"] == "union_tag_invalid":
+            msg = f"unknown stage type {err['input']!r}; installed: {', '.join(sorted(types))}"
+        if err["type"] == "union_tag_not_found":
+            msg = "missing key 'type' (one of: " + ", ".join(sorted(types)) + ")"
+        lines.append(f"{path}: {_loc(err['loc'], types)}: {msg}")
+    return lines
+
+
+class Experiment:
+    """A validated experiment file: ``model`` (pydantic), ``text`` (the TOML), ``path``."""
+
+    def __init__(self, model, text: str, path: str):
+        self.model, self.text, self.path = model, text, path
+
+    @property
+    def stages(self):
+        return self.model.stages
+
+    def stage_hashes(self) -> list[str]:
+        """Config hash of each stage: its params, the system and contact law, and the upstream
+        hash. Run settings (output, threads, checkpoint intervals) do not change results."""
+        common = json.dumps({"system": self.model.system.model_dump(),
+                             "contact": self.model.contact.model_dump()}, sort_keys=True)
+        hashes, upstream = [], ""
+        for stage in self.model.stages:
+            blob = upstream + common + json.dumps(stage.model_dump(), sort_keys=True)
+            upstream = hashlib.sha256(blob.encode()).hexdigest()
+            hashes.append(upstream)
+        return hashes
+
+
+def parse_experiment(text: str, path: str = "<string>") -> Experiment:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([f"{path}: invalid TOML: {exc}"]) from None
+    return validate_experiment(data, text, path)
+
+
+def validate_experiment(data: dict[str, Any], text: str, path: str) -> Experiment:
+    try:
+        model = experiment_model().model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_errors(path, exc)) from None
+    problems = []
+    stages = available_stages()
+    have_state = False
+    for k, params in enumerate(model.stages):
+        stage = stages[params.type]
+        if stage.needs_state and not have_state:
+            problems.append(f"{path}: stages[{k}]: stage '{params.type}' needs a state first "
+                            f"(put a 'generate' stage before it)")
+        have_state = True
+    if problems:
+        raise ConfigError(problems)
+    return Experiment(model, text, path)
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ConfigError([f"{path}: no such file"]) from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
+        raise ConfigError([f"{path}: cannot read: {exc.__class__.__name__}"]) from None
+    return parse_experiment(text, str(path))

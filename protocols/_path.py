@@ -1,0 +1,32 @@
+"""Parameters shared by the quasi-static path stages (compress, shear)."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from granular_cli.stages import StageParams
+
+
+class PathParams(StageParams):
+    ftol: float = Field(1e-6, gt=0, lt=1, description="FIRE tolerance: max residual / mean contact force")
+    max_iter: int = Field(200_000, ge=100, description="FIRE iteration bound per step")
+    record_fabric: bool = Field(True, description="fabric moduli (method 1) at every step")
+    snapshot_every: int = Field(0, ge=0, description="store the state every k steps (for probes)")
+    snapshot_at: list[float] = Field(default_factory=list, description="store the states nearest these strains")
+
+
+def run_to(state, params: PathParams, ctx, end, step: float, coordinate: int):
+    """Walk from the state's strain to ``end(eps_v0, gamma0)`` in steps of at most ``step``."""
+    from granular_cli.conventions import strain_from_box
+    from granular_cli.quasistatic import path_targets, run_path
+    from granular_cli.simulation import Simulation
+    from granular_cli.stages import StageResult
+
+    start = strain_from_box(state.box, state.box_ref)
+    sim = Simulation(ctx.resume.state if ctx.resume else state, ctx.law, threads=ctx.threads)
+    targets = path_targets(start, end(*start), step)
+    series, snaps = run_path(sim, targets, ctx, ftol=params.ftol, max_iter=params.max_iter,
+                             record_fabric=params.record_fabric,
+                             snapshot_every=params.snapshot_every,
+                             snapshot_at=params.snapshot_at, snapshot_coordinate=coordinate)
+    return StageResult(sim.state, series, {}, snaps)

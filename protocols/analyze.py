@@ -1,0 +1,100 @@
+"""``analyze``: the recorded series and probe results of the earlier stages as CSV and a quick-look PNG."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from granular_cli.checkpoint import load_checkpoint
+from granular_cli.stages import Stage, StageParams, StageResult
+
+
+class AnalyzeParams(StageParams):
+    type: Literal["analyze"] = "analyze"
+    csv: bool = Field(True, description="write <k>-<stage>.csv per earlier stage")
+    plot: bool = Field(True, description="write moduli.png: fabric and probed moduli against strain")
+
+
+def flat_columns(table: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """1D columns of a series: a [k, 2, 2] stress becomes sigma_xx, sigma_xy, sigma_yx, sigma_yy."""
+    cols = {}
+    for key, value in table.items():
+        value = np.asarray(value)
+        if value.ndim == 3 and value.shape[1:] == (2, 2):
+            for a, ax in enumerate("xy"):
+                for b, bx in enumerate("xy"):
+                    cols[f"{key}_{ax}{bx}"] = value[:, a, b]
+        elif value.ndim == 1:
+            cols[key] = value
+    return cols
+
+
+def write_csv(path, table: dict[str, np.ndarray]):
+    cols = flat_columns(table)
+    if not cols:
+        return None
+    names = list(cols)
+    data = np.column_stack([cols[k].astype(float) for k in names])
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+    return path
+
+
+def run(state, params: AnalyzeParams, ctx) -> StageResult:
+    written = []
+    curves = []
+    for path in ctx.previous_paths:
+        ck = load_checkpoint(path)
+        stem = path.name[: -len(".h5")]
+        if params.csv and ck.series:
+            out = write_csv(ctx.output_dir / f"{stem}.csv", ck.series)
+            if out:
+                written.append(out.name)
+        probe = ck.analysis.get("probe")
+        if probe:
+            if params.csv:
+                written.append(write_csv(ctx.output_dir / f"{stem}.csv", probe).name)
+            curves.append((stem, "probe", probe))
+        elif "fabric_E" in ck.series:
+            curves.append((stem, ck.attrs.get("stage", ""), ck.series))
+    if params.plot and curves:
+        written.append(_plot(ctx.output_dir / "moduli.png", curves).name)
+    ctx.message("analyze wrote " + ", ".join(written) if written else "analyze: nothing to write")
+    return StageResult(state, {}, {"analyze": {"files": np.array(written, dtype=str)}})
+
+
+def _plot(path, curves):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for stem, kind, t in curves:
+        if kind == "probe":
+            for method in ("fabric", "incremental", "hessian"):
+                if f"{method}_E" in t:
+                    x = -np.asarray(t["eps_v"]) if np.ptp(t["gamma"]) == 0 else np.asarray(t["gamma"])
+                    ax = axes[0] if np.ptp(t["gamma"]) == 0 else axes[1]
+                    ax.plot(x, t[f"{method}_E"], "o", label=f"{stem} {method} E")
+                    ax.plot(x, t[f"{method}_G"], "^", label=f"{stem} {method} G")
+        else:
+            shear = kind == "shear"
+            x = np.asarray(t["gamma"]) if shear else -np.asarray(t["eps_v"])
+            ax = axes[1] if shear else axes[0]
+            ax.plot(x, t["fabric_E"], "-", label=f"{stem} fabric E")
+            ax.plot(x, t["fabric_G"], "--", label=f"{stem} fabric G")
+    axes[0].set_xlabel(r"$-\epsilon_v$")
+    axes[1].set_xlabel(r"$\gamma$")
+    for ax in axes:
+        ax.set_ylabel(r"modulus [$k_n$]")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+stage = Stage("analyze", "CSV of every recorded series and probe table, and a quick-look PNG",
+              AnalyzeParams, run)

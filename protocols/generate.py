@@ -1,0 +1,167 @@
+"""``generate``: an isotropic, disordered, stress-free jammed packing (the paper's reference state).
+
+Random positions at a low packing fraction, relaxed; then trial compressions from the last
+unjammed state, each relaxed with FIRE, bisecting phi until the relaxed pressure sits in the
+window ``[pressure / window, pressure * window]`` (in units of kn). Jamming uses the experiment's
+friction by default (``friction = true``): nearly monodisperse disks (radii in [0.95, 1.05])
+jammed without friction order hexagonally near phi = 0.86-0.87, while with mu = 1 they jam
+disordered near 0.82-0.84. ``friction = false`` jams frictionless (use it for bidisperse systems).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from granular_cli.moduli.fabric import contact_moments
+from granular_cli.simulation import Simulation
+from granular_cli.stages import Stage, StageParams, StageResult
+from granular_cli.state import ContactLaw, State
+
+
+class GenerateParams(StageParams):
+    type: Literal["generate"] = "generate"
+    phi_start: float = Field(0.70, gt=0, lt=0.95, description="packing fraction of the random start")
+    pressure: float = Field(1e-6, gt=0, lt=0.1, description="target pressure P/kn of the jammed state")
+    window: float = Field(2.0, gt=1, description="accept P in [pressure/window, pressure*window]")
+    friction: bool = Field(True, description="jam with the experiment's friction (false: frictionless)")
+    dphi: float = Field(0.01, gt=0, lt=0.2, description="first compression increment of phi")
+    ftol: float = Field(1e-6, gt=0, lt=1, description="FIRE tolerance: max residual / mean contact force")
+    max_iter: int = Field(200_000, ge=100, description="FIRE iteration bound per relaxation")
+    max_trials: int = Field(80, ge=1, description="bound on compression trials")
+    gap_max: float = Field(0.2, gt=0, description="gaps up to this (x mean diameter) go into Q0(xi)")
+
+    @model_validator(mode="after")
+    def _window(self):
+        if self.pressure * self.window >= 0.1:
+            raise ValueError("pressure * window must stay below 0.1 kn (a stress-free reference)")
+        return self
+
+
+def initial_state(system, seed_offset: int = 0) -> tuple[State, np.random.Generator]:
+    """Random positions and radii of the [system] table at packing fraction 1 (box rescaled later)."""
+    rng = np.random.default_rng(system.seed + seed_offset)
+    n, r = system.n, system.radii
+    if r.distribution == "uniform":
+        radii = rng.uniform(r.a_min, r.a_max, n)
+    else:
+        n_small = int(round(r.fraction_small * n))
+        radii = np.full(n, r.a_small * r.size_ratio)
+        radii[rng.permutation(n)[:n_small]] = r.a_small
+    area = math.pi * float(np.sum(radii**2))
+    lx = math.sqrt(area * system.aspect)
+    box = np.array([lx, area / lx])
+    positions = rng.uniform(0.0, 1.0, (n, 2)) * box
+    return State.from_radii(positions, radii, box, density=system.density), rng
+
+
+def hexatic_order(sim: Simulation, tolerance: float = 0.1) -> float:
+    """Global |psi6| over neighbours closer than (1 + tolerance)(a_i + a_j)."""
+    s, nl = sim.state, sim.nlist
+    i = np.repeat(np.arange(s.n), np.diff(nl.row_start))
+    j = nl.nbr.astype(np.int64)
+    l = s.positions[j] + nl.shift * s.box - s.positions[i]
+    near = np.sum(l**2, axis=1) < ((1 + tolerance) * (s.radii[i] + s.radii[j])) ** 2
+    i, j, l = i[near], j[near], l[near]
+    phase = np.exp(6j * np.arctan2(l[:, 1], l[:, 0]))
+    acc = np.zeros(s.n, complex)
+    np.add.at(acc, i, phase)
+    np.add.at(acc, j, phase)  # exp(6i(theta + pi)) = exp(6i theta)
+    count = np.bincount(i, minlength=s.n) + np.bincount(j, minlength=s.n)
+    has = count > 0
+    return float(abs(np.mean(acc[has] / count[has]))) if has.any() else 0.0
+
+
+def _scale_to(sim: Simulation, phi: float):
+    eps_v, gamma = sim.strain
+    sim.set_strain(eps_v + math.log(sim.state.packing_fraction / phi), gamma)
+
+
+def run(state, params: GenerateParams, ctx) -> StageResult:
+    """Phase 1 compresses the last unjammed state by dphi until it jams; phase 2 bisects phi
+    by decompressing the least compressed jammed state found so far (so the bisection follows
+    one contact network, on which P(phi) is continuous) until P is in the window."""
+    law = ctx.law if params.friction else ContactLaw(ctx.law.kn, 0.0, 0.0, ctx.law.gamma_n, 0.0)
+    p_lo, p_hi = params.pressure / params.window, params.pressure * params.window
+    if ctx.resume is not None:  # resume from the saved base state and bracket
+        prog = ctx.resume.progress
+        phi_lo, phi_hi, trial0 = float(prog["phi_lo"]), float(prog["phi_hi"]), int(prog["step"])
+        phi_hi = None if phi_hi <= 0 else phi_hi
+        base = ctx.resume.state
+        log = {k: list(v) for k, v in ctx.resume.series.items()}
+    else:
+        base, _ = initial_state(ctx.system)
+        sim = Simulation(base, law, threads=ctx.threads)
+        _scale_to(sim, params.phi_start)
+        sim.relax(ftol=params.ftol, max_iter=params.max_iter)
+        sim.sync_history()
+        phi_lo, phi_hi, trial0 = params.phi_start, None, 0
+        log = {"phi": [], "P": [], "relax_iterations": [], "relax_converged": [], "accepted": []}
+    a_mean = float(np.mean(base.radii))
+    # unjammed trials relax until the forces are far below those of the target pressure
+    ftol_abs = 1e-6 * p_lo * law.kn * a_mean
+    best = None
+    for trial in range(trial0, params.max_trials):
+        phi = phi_lo + params.dphi if phi_hi is None else 0.5 * (phi_lo + phi_hi)
+        sim = Simulation(base.copy(), law, threads=ctx.threads)
+        _scale_to(sim, phi)
+        res = sim.relax(ftol=params.ftol, max_iter=params.max_iter, ftol_abs=ftol_abs)
+        P = sim.observables()["P"]
+        sim.sync_history()
+        for key, value in (("phi", phi), ("P", P), ("relax_iterations", res.iterations),
+                           ("relax_converged", int(res.converged))):
+            log[key].append(value)
+        done = p_lo <= P <= p_hi and res.converged
+        log["accepted"].append(int(done))
+        ctx.report(trial + 1, None, phi=phi, P=P)
+        if done:
+            best = sim
+            break
+        if P > p_hi and res.converged:
+            phi_hi, base = phi, sim.state  # decompress from here on
+            best = sim
+        elif P < p_lo:
+            phi_lo = phi
+            if phi_hi is None:
+                base = sim.state
+        if phi_hi is not None and phi_hi - phi_lo < 1e-12:
+            break
+        ctx.maybe_checkpoint(
+            trial + 1, lambda: StageResult(base, {k: np.asarray(v) for k, v in log.items()}),
+            {"step": trial + 1, "phi_lo": phi_lo, "phi_hi": phi_hi or 0.0})
+    if best is None:
+        raise RuntimeError(f"generate: no jammed state up to phi = {phi_lo:.4f} in {params.max_trials} trials")
+    final = best
+    final.state.velocities[:] = 0.0
+    final.state.angular_velocities[:] = 0.0
+    final.state.box_ref[:] = final.state.box  # the reference of all later strains
+    if not params.friction:  # jammed frictionless: no tangential history to hand on
+        final.state.tangential_spring[:] = 0.0
+    c = final.contacts()
+    obs = final.observables(c)
+    moments = contact_moments(c)
+    summary = {
+        "phi_J": obs["phi"], "P": obs["P"], "z": obs["z"], "z_nonrattler": obs["z_nonrattler"],
+        "rattlers": obs["rattlers"], "abs_cos2": abs(moments["cos2"]),
+        "psi6": hexatic_order(final), "jammed_with_friction": int(params.friction),
+        "pressure_in_window": int(p_lo <= obs["P"] <= p_hi),
+    }
+    ctx.message(f"jammed at phi = {summary['phi_J']:.5f}, P = {summary['P']:.3g}, "
+                f"z = {summary['z']:.3f} (non-rattlers {summary['z_nonrattler']:.3f}), "
+                f"|<cos 2a>| = {summary['abs_cos2']:.3f}, |psi6| = {summary['psi6']:.3f}")
+    analysis = {"jamming": summary}
+    try:
+        from granular_cli.theory import measure_gap_distribution
+    except ImportError:  # theory module not present: no Q0
+        measure_gap_distribution = None
+    if measure_gap_distribution is not None:
+        q0 = measure_gap_distribution(final.state, params.gap_max * 2 * a_mean, 200)
+        analysis["gap_distribution"] = {k: np.asarray(v) for k, v in vars(q0).items()}
+    return StageResult(final.state, {k: np.asarray(v) for k, v in log.items()}, analysis)
+
+
+stage = Stage("generate", "isotropic stress-free jammed packing by compression-relaxation bisection",
+              GenerateParams, run, needs_state=False)

@@ -1,0 +1,60 @@
+"""The numba cache: kernels loaded from it in a new process must run (numba issue #8578).
+
+A cached kernel (``_md_run``, ``_fire_run``) that calls a ``parallel=True`` one, compiled in a
+process where its callees came from the cache, is stored without the hook that starts numba's
+threading layer on load; the next process that loads it segfaulted on the first call. Which
+process compiles what is an accident of history (two sessions sharing a checkout hit it), so the
+engine must not depend on it.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from numba.core.caching import _CacheLocator
+
+import granular_cli.engine.integrate as integrate
+
+SCRIPT = """
+import numpy as np
+from granular_cli.simulation import Simulation
+from granular_cli.state import ContactLaw, random_packing
+sim = Simulation(random_packing(50, 0.9, seed=1), ContactLaw(kn=1, kt=0, mu=0))
+sim.run_md(3)
+sim.relax(ftol=1e-3, max_iter=50)
+print("ok", bool(np.isfinite(sim.force).all()))
+"""
+
+OUTER = ("integrate._md_run-", "integrate._fire_run-")
+
+
+def _run(env):
+    return subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True,
+                          text=True, timeout=900)
+
+
+def test_kernels_compiled_against_cached_callees_run_from_the_cache(tmp_path):
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    engine_dir = Path(integrate.__file__).parent
+    private = tmp_path / _CacheLocator.get_suitable_cache_subpath(integrate.__file__)
+    private.mkdir(parents=True)
+    # seed with the checkout's compiled callees (saves a cold compile), never the outer kernels
+    for f in (engine_dir / "__pycache__").glob("*.nb[ic]"):
+        if not f.name.startswith(OUTER):
+            shutil.copy2(f, private / f.name)
+    if not list(private.glob("integrate._eval-*.nbi")):
+        warm = _run(env)  # a cold checkout: compile every kernel once
+        assert warm.returncode == 0, warm.stderr
+        for f in private.iterdir():
+            if f.name.startswith(OUTER):
+                f.unlink()
+    # compiles _md_run and _fire_run against callees loaded from the cache, and caches them
+    second = _run(env)
+    assert second.returncode == 0, second.stderr
+    assert list(private.glob("integrate._md_run-*.nbi")), "the kernel was not cached"
+    # loads those entries from the cache: this process segfaulted (return code -11)
+    third = _run(env)
+    assert third.returncode == 0, f"return code {third.returncode}: {third.stderr[-2000:]}"
+    assert third.stdout.split() == ["ok", "True"]

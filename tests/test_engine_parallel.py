@@ -1,0 +1,53 @@
+"""The parallel force kernel gives bitwise the serial result (same pair order in every sum)."""
+
+import numpy as np
+import pytest
+
+from granular_cli.simulation import PARALLEL_MIN_PARTICLES, Simulation
+from granular_cli.state import ContactLaw, random_packing
+from naive import engine_springs, random_springs, with_history
+
+LAW = ContactLaw(kn=1.0, kt=0.5, mu=0.5, gamma_n=0.1, gamma_t=0.05)
+
+
+@pytest.fixture(scope="module")
+def pair():
+    state = random_packing(PARALLEL_MIN_PARTICLES, 0.88, seed=2)
+    rng = np.random.default_rng(3)
+    with_history(state, random_springs(state, LAW, rng))
+    state.velocities[:] = rng.normal(0.0, 0.05, (state.n, 2))
+    state.angular_velocities[:] = rng.normal(0.0, 0.05, state.n)
+    serial, parallel = Simulation(state.copy(), LAW), Simulation(state.copy(), LAW, threads=2)
+    assert not serial.parallel and parallel.parallel
+    disp, dtheta = rng.normal(0.0, 0.01, (state.n, 2)), rng.normal(0.0, 0.01, state.n)
+    for sim in (serial, parallel):
+        sim.disp[:], sim.dtheta[:] = disp, dtheta
+    return serial, parallel
+
+
+def assert_identical(a, b):
+    assert np.array_equal(a.force, b.force)
+    assert np.array_equal(a.torque, b.torque)
+    assert np.array_equal(a.spring, b.spring)
+    assert np.array_equal(a.state.positions, b.state.positions)
+    assert np.array_equal(a.state.velocities, b.state.velocities)
+    assert np.array_equal(a.state.angular_velocities, b.state.angular_velocities)
+
+
+def test_forces_torques_and_springs_are_bitwise_identical(pair):
+    serial, parallel = pair
+    for sim in pair:
+        sim.compute_forces()
+    assert_identical(serial, parallel)
+    assert len(engine_springs(serial)) > PARALLEL_MIN_PARTICLES  # many springs, some sliding
+    assert np.any(serial.contacts().sliding)
+
+
+def test_md_and_fire_stay_bitwise_identical(pair):
+    serial, parallel = pair
+    builds = [sim.run_md(40) for sim in pair]
+    assert builds[0] == builds[1] > 1  # through list rebuilds
+    assert_identical(serial, parallel)
+    results = [sim.relax(ftol=1e-4, max_iter=100) for sim in pair]
+    assert results[0] == results[1]
+    assert_identical(serial, parallel)
