@@ -67,7 +67,7 @@ class FireParams:
     time steps in units of sqrt(m_min / kn)."""
 
     dt_start: float = 0.1
-    dt_max: float = 1.0
+    dt_max: float = 0.35  # above ~0.5 the semi-implicit Euler step is unstable for the stiffest modes
     dt_min: float = 0.002
     f_inc: float = 1.1
     f_dec: float = 0.5

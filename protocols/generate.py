@@ -1,11 +1,19 @@
 """``generate``: an isotropic, disordered, stress-free jammed packing (the paper's reference state).
 
-Random positions at a low packing fraction, relaxed; then trial compressions from the last
-unjammed state, each relaxed with FIRE, bisecting phi until the relaxed pressure sits in the
-window ``[pressure / window, pressure * window]`` (in units of kn). Jamming uses the experiment's
-friction by default (``friction = true``): nearly monodisperse disks (radii in [0.95, 1.05])
-jammed without friction order hexagonally near phi = 0.86-0.87, while with mu = 1 they jam
-disordered near 0.82-0.84. ``friction = false`` jams frictionless (use it for bidisperse systems).
+Phase 1 finds a jammed state: with ``protocol = "quench"`` (default) each trial puts the same
+random configuration at phi_start, phi_start + dphi, ... and minimises it (O'Hern et al.'s fast
+quench); with ``"compress"`` each trial compresses the last unjammed state by dphi. Phase 2
+bisects phi by decompressing the least compressed jammed state found so far, so that the
+bisection follows one contact network, until the relaxed pressure is in the window
+``[pressure / window, pressure * window]`` (units of kn).
+
+Default: frictionless jamming (``friction = false``) by fast quench. Slowly compressed, the
+nearly monodisperse disks of the paper (radii in [0.95, 1.05]) order hexagonally near phi = 0.86;
+the quench keeps them disordered (|psi6| is recorded). Frictional jamming (``friction = true``)
+is history dependent: under decompression a frictional network fails at a finite pressure, so
+the window may not be reached; the least-pressure jammed state is then kept and flagged.
+The frictionless reference state carries no tangential history: every contact of the later
+frictional stages starts with an unstretched spring.
 """
 
 from __future__ import annotations
@@ -24,14 +32,16 @@ from granular_cli.state import ContactLaw, State
 
 class GenerateParams(StageParams):
     type: Literal["generate"] = "generate"
-    phi_start: float = Field(0.70, gt=0, lt=0.95, description="packing fraction of the random start")
+    phi_start: float = Field(0.70, gt=0, lt=0.95,
+                             description="compress: the unjammed start; quench: the first trial")
+    protocol: Literal["compress", "quench"] = Field("compress", description="how trials are made")
     pressure: float = Field(1e-6, gt=0, lt=0.1, description="target pressure P/kn of the jammed state")
     window: float = Field(2.0, gt=1, description="accept P in [pressure/window, pressure*window]")
     friction: bool = Field(True, description="jam with the experiment's friction (false: frictionless)")
     dphi: float = Field(0.01, gt=0, lt=0.2, description="first compression increment of phi")
     ftol: float = Field(1e-6, gt=0, lt=1, description="FIRE tolerance: max residual / mean contact force")
     max_iter: int = Field(200_000, ge=100, description="FIRE iteration bound per relaxation")
-    max_trials: int = Field(80, ge=1, description="bound on compression trials")
+    max_trials: int = Field(200, ge=1, description="bound on compression trials")
     gap_max: float = Field(0.2, gt=0, description="gaps up to this (x mean diameter) go into Q0(xi)")
 
     @model_validator(mode="after")
@@ -94,44 +104,74 @@ def run(state, params: GenerateParams, ctx) -> StageResult:
         log = {k: list(v) for k, v in ctx.resume.series.items()}
     else:
         base, _ = initial_state(ctx.system)
-        sim = Simulation(base, law, threads=ctx.threads)
-        _scale_to(sim, params.phi_start)
-        sim.relax(ftol=params.ftol, max_iter=params.max_iter)
-        sim.sync_history()
-        phi_lo, phi_hi, trial0 = params.phi_start, None, 0
+        phi_lo, phi_hi, trial0 = params.phi_start - params.dphi, None, 0
+        if params.protocol == "compress":  # the unjammed start the compression creeps up from
+            sim = Simulation(base, law, threads=ctx.threads)
+            _scale_to(sim, params.phi_start)
+            sim.relax(ftol=params.ftol, max_iter=params.max_iter)
+            sim.sync_history()
+            phi_lo = params.phi_start
         log = {"phi": [], "P": [], "relax_iterations": [], "relax_converged": [], "accepted": []}
     a_mean = float(np.mean(base.radii))
-    # unjammed trials relax until the forces are far below those of the target pressure
-    ftol_abs = 1e-6 * p_lo * law.kn * a_mean
-    best = None
+    random_start = initial_state(ctx.system)[0]
+    # A trial may stop once its forces are far below those of the target pressure: that is
+    # enough to tell P < p_lo; an accepted state is then relaxed on the relative criterion alone.
+    ftol_abs = 1e-2 * p_lo * law.kn * a_mean
+    best, best_P = None, math.inf
+    lo_checked = phi_hi is not None  # phi_lo was tried on the decompression branch
+    step = float(ctx.resume.progress.get("phi_step", params.dphi)) if ctx.resume else params.dphi
     for trial in range(trial0, params.max_trials):
-        phi = phi_lo + params.dphi if phi_hi is None else 0.5 * (phi_lo + phi_hi)
-        sim = Simulation(base.copy(), law, threads=ctx.threads)
+        if params.protocol == "compress":
+            phi = phi_lo + step  # creep up from the last unjammed state, step adapted below
+        elif phi_hi is None:
+            phi = phi_lo + params.dphi
+        elif not lo_checked:
+            phi = phi_lo  # is phi_lo below jamming on this branch too?
+        else:
+            phi = 0.5 * (phi_lo + phi_hi)
+        quench = phi_hi is None and params.protocol == "quench"
+        sim = Simulation((random_start if quench else base).copy(), law, threads=ctx.threads)
         _scale_to(sim, phi)
         res = sim.relax(ftol=params.ftol, max_iter=params.max_iter, ftol_abs=ftol_abs)
         P = sim.observables()["P"]
+        if p_lo <= P <= p_hi:  # a candidate: relax on the relative criterion alone
+            res = sim.relax(ftol=params.ftol, max_iter=params.max_iter, ftol_abs=0.0)
+            P = sim.observables()["P"]
         sim.sync_history()
-        for key, value in (("phi", phi), ("P", P), ("relax_iterations", res.iterations),
-                           ("relax_converged", int(res.converged))):
-            log[key].append(value)
         done = p_lo <= P <= p_hi and res.converged
-        log["accepted"].append(int(done))
+        for key, value in (("phi", phi), ("P", P), ("relax_iterations", res.iterations),
+                           ("relax_converged", int(res.converged)), ("accepted", int(done))):
+            log[key].append(value)
         ctx.report(trial + 1, None, phi=phi, P=P)
         if done:
             best = sim
             break
-        if P > p_hi and res.converged:
-            phi_hi, base = phi, sim.state  # decompress from here on
-            best = sim
-        elif P < p_lo:
-            phi_lo = phi
+        if params.protocol == "compress":
+            if P > p_hi:  # jammed too hard: the overshoot sets P, so retry with a smaller step
+                if res.converged and P < best_P:
+                    best, best_P = sim, P
+                step *= 0.25
+            else:
+                phi_lo, base, step = phi, sim.state, min(2.0 * step, params.dphi)
+            if step < 1e-12:
+                break
+        elif P > p_hi:
+            if res.converged:
+                base = sim.state  # decompress from here on
+                if best is None or P < best_P:
+                    best, best_P = sim, P
+            if phi_hi is not None and not lo_checked:
+                phi_lo -= params.dphi  # the branch is still jammed at phi_lo: widen the bracket
+            phi_hi = phi
+        else:
+            phi_lo, lo_checked = phi, phi_hi is not None
             if phi_hi is None:
                 base = sim.state
-        if phi_hi is not None and phi_hi - phi_lo < 1e-12:
+        if phi_hi is not None and phi_hi - phi_lo < 1e-10:
             break
         ctx.maybe_checkpoint(
             trial + 1, lambda: StageResult(base, {k: np.asarray(v) for k, v in log.items()}),
-            {"step": trial + 1, "phi_lo": phi_lo, "phi_hi": phi_hi or 0.0})
+            {"step": trial + 1, "phi_lo": phi_lo, "phi_hi": phi_hi or 0.0, "phi_step": step})
     if best is None:
         raise RuntimeError(f"generate: no jammed state up to phi = {phi_lo:.4f} in {params.max_trials} trials")
     final = best

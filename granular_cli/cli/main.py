@@ -5,6 +5,8 @@ from .app import app  # noqa: F401
 # Each module registers its commands on ``app`` (or ``bench_app``) when imported.
 from . import cmd_run  # noqa: F401,E402
 from . import cmd_theory  # noqa: F401,E402
+from . import cmd_probe  # noqa: F401,E402
+from . import cmd_bench  # noqa: F401,E402
 
 
 def main():

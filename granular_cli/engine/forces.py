@@ -1,13 +1,18 @@
 """Whole-system contact forces and torques from the neighbour list.
 
-``_pair_eval`` applies the pair law to list entry ``p``; ``_forces_serial`` scatters into the
-particles in pair order, ``_forces_parallel`` evaluates pairs in parallel into per-pair buffers and
-gathers them per particle in the same pair order, so both give bitwise the same sums.
+``_pair_force`` is the law of one touching pair, a function of scalars only; the kernels loop
+over the list and do all array access themselves. (A helper that takes arrays costs numba a
+reference-count increment and decrement per array and call: in a pair loop, most of the time.)
+``_forces_serial`` scatters into the particles in pair order; ``_pair_forces_parallel``
+evaluates pairs in parallel into per-pair buffers and ``_gather`` sums them per particle in the
+same pair order, so serial and parallel give bitwise the same sums.
 
 Tangential springs advance by the slip of the contact points since the previous evaluation,
-computed from the per-particle displacements ``disp [n, 2]`` and rotation increments
-``dtheta [n]`` that the integrator made (so MD, FIRE and its back-steps all advance them alike).
-A pair that does not touch has its spring reset to zero.
+computed from the per-particle displacements ``du [n, 2]`` and rotation increments ``dth [n]``
+times ``c``: the integrators pass either their accumulated ``disp``, ``dtheta`` with ``c = 1``
+or, in velocity Verlet where the last move was ``dt v``, the velocities with ``c = dt`` (the
+same products, so the same bits, without storing them). A pair that does not touch has its
+spring reset to zero.
 """
 
 import numpy as np
@@ -17,45 +22,36 @@ from ._config import JIT, JIT_PARALLEL, njit
 from .contact import normal_force, tangential_force
 
 
-@njit(**JIT)
-def _pair_eval(p, i, j, sx, sy, x, v, w, radii, mass, lx, ly, spring, disp, dtheta,
-               kn, kt, mu, gamma_n, gamma_t, frictional, damped):
-    """(touching, fx on i, fy on i, f_t, f_n) of list entry p; updates spring[p] in place."""
-    dx = x[j, 0] + sx * lx - x[i, 0]
-    dy = x[j, 1] + sy * ly - x[i, 1]
-    rs = radii[i] + radii[j]
-    r2 = dx * dx + dy * dy
-    if r2 >= rs * rs:
-        if frictional:
-            spring[p] = 0.0
-        return False, 0.0, 0.0, 0.0, 0.0
+@njit(inline="always", **JIT)
+def _pair_force(dx, dy, r2, rs, m_eff, dvx, dvy, rwi, rwj, dux, duy, rthi, rthj, spring,
+                kn, kt, mu, gamma_n, gamma_t, frictional, damped):
+    """(fx, fy on i, f_t, f_n, new spring) of a touching pair (``r2 = |l|^2 < rs^2``).
+
+    ``l = (dx, dy)`` is the branch vector, ``dv = v_j - v_i`` and ``rw = a w`` (read only when
+    ``damped``), ``du`` the relative displacement and ``rth = a dtheta`` (when ``frictional``).
+    """
     r = np.sqrt(r2)
     nx = dx / r
     ny = dy / r
-    m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
     vn = 0.0
     vt = 0.0
     if damped:
-        dvx = v[j, 0] - v[i, 0]
-        dvy = v[j, 1] - v[i, 1]
         vn = dvx * nx + dvy * ny
         if frictional:
-            vt = -dvx * ny + dvy * nx - radii[i] * w[i] - radii[j] * w[j]
+            vt = -dvx * ny + dvy * nx - rwi - rwj
     fn = normal_force(rs - r, vn, m_eff, kn, gamma_n)
     ft = 0.0
+    s = spring
     if frictional:
-        ddx = disp[j, 0] - disp[i, 0]
-        ddy = disp[j, 1] - disp[i, 1]
-        slip = -ddx * ny + ddy * nx - radii[i] * dtheta[i] - radii[j] * dtheta[j]
-        ft, s, sliding = tangential_force(spring[p], slip, vt, fn, m_eff, kt, mu, gamma_t)
-        spring[p] = s
-    return True, -fn * nx - ft * ny, -fn * ny + ft * nx, ft, fn
+        slip = -dux * ny + duy * nx - rthi - rthj
+        ft, s, sliding = tangential_force(spring, slip, vt, fn, m_eff, kt, mu, gamma_t)
+    return -fn * nx - ft * ny, -fn * ny + ft * nx, ft, fn, s
 
 
 @njit(**JIT)
-def _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, disp, dtheta,
+def _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
                    kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque):
-    """Forces ``[n, 2]`` and torques ``[n]`` (overwritten).
+    """Forces ``[n, 2]`` and torques ``[n]`` (overwritten); springs advance by ``c du``, ``c dth``.
 
     Returns (number of touching pairs, sum of |f_n|); the sum is taken row by row, then over
     rows, in the same order as the parallel kernel.
@@ -69,14 +65,38 @@ def _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, dis
     ncontact = 0
     fn_sum = 0.0
     for i in range(n):
+        xi, yi, ai, mi = x[i, 0], x[i, 1], radii[i], mass[i]
         row_fn = 0.0
-        for p in range(row_start[i], row_start[i + 1]):
+        for p in range(np.uint64(row_start[i]), np.uint64(row_start[i + 1])):
             j = nbr[p]
-            touching, fx, fy, ft, fn = _pair_eval(
-                p, i, j, shift[p, 0], shift[p, 1], x, v, w, radii, mass, lx, ly, spring, disp,
-                dtheta, kn, kt, mu, gamma_n, gamma_t, frictional, damped)
-            if not touching:
+            dx = x[j, 0] + shift[p, 0] * lx - xi
+            dy = x[j, 1] + shift[p, 1] * ly - yi
+            rs = ai + radii[j]
+            r2 = dx * dx + dy * dy
+            if r2 >= rs * rs:
+                if frictional:
+                    spring[p] = 0.0
                 continue
+            m_eff = 0.0
+            dvx = dvy = rwi = rwj = 0.0
+            if damped:
+                m_eff = mi * mass[j] / (mi + mass[j])
+                dvx = v[j, 0] - v[i, 0]
+                dvy = v[j, 1] - v[i, 1]
+                if frictional:
+                    rwi = ai * w[i]
+                    rwj = radii[j] * w[j]
+            dux = duy = rthi = rthj = 0.0
+            s0 = 0.0
+            if frictional:
+                dux = c * du[j, 0] - c * du[i, 0]
+                duy = c * du[j, 1] - c * du[i, 1]
+                rthi = ai * (c * dth[i])
+                rthj = radii[j] * (c * dth[j])
+                s0 = spring[p]
+            fx, fy, ft, fn, s = _pair_force(dx, dy, r2, rs, m_eff, dvx, dvy, rwi, rwj, dux, duy,
+                                            rthi, rthj, s0, kn, kt, mu, gamma_n, gamma_t,
+                                            frictional, damped)
             ncontact += 1
             row_fn += abs(fn)
             force[i, 0] += fx
@@ -84,7 +104,8 @@ def _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, dis
             force[j, 0] -= fx
             force[j, 1] -= fy
             if frictional:
-                torque[i] += radii[i] * ft
+                spring[p] = s
+                torque[i] += ai * ft
                 torque[j] += radii[j] * ft
         fn_sum += row_fn
     return ncontact, fn_sum
@@ -125,46 +146,100 @@ def _incidence(row_start, nbr, n):
 
 
 @njit(**JIT_PARALLEL)
-def _forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, disp, dtheta,
-                     kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque,
-                     inc_start, inc_entries, pair_f):
-    """Same result as ``_forces_serial``; ``pair_f [m, 3]`` is a work buffer (fx, fy, ft)."""
+def _pair_forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
+                          kn, kt, mu, gamma_n, gamma_t, frictional, damped, pair_f, counts,
+                          row_fn):
+    """Each list entry's (fx, fy, f_t) into ``pair_f [m, 3]`` (zeros if not touching), in
+    parallel over rows; the number of touching pairs and the sum of |f_n| of each row into
+    ``counts [n]`` and ``row_fn [n]`` when they have length n (skipped when empty)."""
     n = x.shape[0]
     lx, ly = box[0], box[1]
-    counts = np.zeros(n, np.int64)
-    row_fn = np.zeros(n)
+    stats = counts.shape[0] == n
     for i in numba.prange(n):
-        c = 0
+        xi, yi, ai, mi = x[i, 0], x[i, 1], radii[i], mass[i]
+        cnt = 0
         sfn = 0.0
-        for p in range(row_start[i], row_start[i + 1]):
-            touching, fx, fy, ft, fn = _pair_eval(
-                p, i, nbr[p], shift[p, 0], shift[p, 1], x, v, w, radii, mass, lx, ly, spring,
-                disp, dtheta, kn, kt, mu, gamma_n, gamma_t, frictional, damped)
+        for p in range(np.uint64(row_start[i]), np.uint64(row_start[i + 1])):
+            j = nbr[p]
+            dx = x[j, 0] + shift[p, 0] * lx - xi
+            dy = x[j, 1] + shift[p, 1] * ly - yi
+            rs = ai + radii[j]
+            r2 = dx * dx + dy * dy
+            if r2 >= rs * rs:
+                if frictional:
+                    spring[p] = 0.0
+                pair_f[p, 0] = 0.0
+                pair_f[p, 1] = 0.0
+                pair_f[p, 2] = 0.0
+                continue
+            m_eff = 0.0
+            dvx = dvy = rwi = rwj = 0.0
+            if damped:
+                m_eff = mi * mass[j] / (mi + mass[j])
+                dvx = v[j, 0] - v[i, 0]
+                dvy = v[j, 1] - v[i, 1]
+                if frictional:
+                    rwi = ai * w[i]
+                    rwj = radii[j] * w[j]
+            dux = duy = rthi = rthj = 0.0
+            s0 = 0.0
+            if frictional:
+                dux = c * du[j, 0] - c * du[i, 0]
+                duy = c * du[j, 1] - c * du[i, 1]
+                rthi = ai * (c * dth[i])
+                rthj = radii[j] * (c * dth[j])
+                s0 = spring[p]
+            fx, fy, ft, fn, s = _pair_force(dx, dy, r2, rs, m_eff, dvx, dvy, rwi, rwj, dux, duy,
+                                            rthi, rthj, s0, kn, kt, mu, gamma_n, gamma_t,
+                                            frictional, damped)
+            if frictional:
+                spring[p] = s
             pair_f[p, 0] = fx
             pair_f[p, 1] = fy
             pair_f[p, 2] = ft
-            if touching:
-                c += 1
-                sfn += abs(fn)
-        counts[i] = c
-        row_fn[i] = sfn
+            cnt += 1
+            sfn += abs(fn)
+        if stats:
+            counts[i] = cnt
+            row_fn[i] = sfn
+
+
+@njit(**JIT_PARALLEL)
+def _gather(radii, pair_f, inc_start, inc_entries, frictional, force, torque):
+    """Force and torque of each particle: its entries of ``pair_f`` in ascending pair order."""
+    n = force.shape[0]
     for k in numba.prange(n):
         fx = 0.0
         fy = 0.0
         tq = 0.0
-        for u in range(inc_start[k], inc_start[k + 1]):
-            e = inc_entries[u]
-            p = e >> 1
-            if e & 1:
+        ak = radii[k]
+        for u in range(np.uint64(inc_start[k]), np.uint64(inc_start[k + 1])):
+            e = np.uint64(inc_entries[u])
+            p = e >> np.uint64(1)
+            if e & np.uint64(1):
                 fx -= pair_f[p, 0]
                 fy -= pair_f[p, 1]
             else:
                 fx += pair_f[p, 0]
                 fy += pair_f[p, 1]
-            tq += radii[k] * pair_f[p, 2]
+            tq += ak * pair_f[p, 2]
         force[k, 0] = fx
         force[k, 1] = fy
         torque[k] = tq if frictional else 0.0
+
+
+@njit(**JIT)
+def _forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
+                     kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque,
+                     inc_start, inc_entries, pair_f):
+    """Same result as ``_forces_serial``; ``pair_f [m, 3]`` is a work buffer (fx, fy, ft)."""
+    n = x.shape[0]
+    counts = np.empty(n, np.int64)
+    row_fn = np.empty(n)
+    _pair_forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
+                          kn, kt, mu, gamma_n, gamma_t, frictional, damped, pair_f, counts,
+                          row_fn)
+    _gather(radii, pair_f, inc_start, inc_entries, frictional, force, torque)
     ncontact = 0
     fn_sum = 0.0
     for i in range(n):

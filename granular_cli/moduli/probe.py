@@ -5,6 +5,7 @@ from __future__ import annotations
 from ..simulation import Simulation
 from ..state import ContactLaw, State
 from .fabric import fabric_moduli
+from .hessian import hessian_moduli
 from .incremental import incremental_moduli
 
 
@@ -16,7 +17,17 @@ def _incremental(state, law, mode, delta, ftol, threads):
     return incremental_moduli(state, law, mode=mode, delta=delta, ftol=ftol, threads=threads)
 
 
-METHODS = {"fabric": _fabric, "incremental": _incremental}
+def _hessian(state, law, mode, delta, ftol, threads):
+    # The linear response is that of an equilibrium state: relax a copy to the same tolerance as
+    # the incremental tests' reference state (a no-op for a state already relaxed to ftol).
+    sim = Simulation(state.copy(), law, threads=threads)
+    res = sim.relax(ftol=ftol, max_iter=500_000)
+    out = hessian_moduli(sim)
+    out["relax_converged"] = float(res.converged)
+    return out
+
+
+METHODS = {"fabric": _fabric, "incremental": _incremental, "hessian": _hessian}
 
 
 def probe_state(state: State, law: ContactLaw, methods, mode: str = "both", delta: float = 1e-4,

@@ -1,0 +1,189 @@
+"""Engine benchmarks: MD throughput, compile time and memory at scale (``granmod bench md|scale``).
+
+The system is the one of the LAMMPS reference (shared/data/lammps/in.prep): disks with radii
+uniform in [0.95, 1.05] at phi = 0.85, masses pi a^2, Hookean springs with Coulomb friction
+(kn = 1, kt = 0.5, mu = 1), viscous damping gamma_n = 0.5, gamma_t = 0.25 (rates multiplying
+m_eff v, LAMMPS's gran/hooke/history convention), dt = 0.02 sqrt(m_min / kn), skin 0.3.
+
+The packing is prepared (not timed) by a short FIRE relaxation of ``random_packing(n, 0.85)``;
+the disks then get small random velocities and the MD starts without tangential history (as a
+LAMMPS data file would), so that the same start can be handed to LAMMPS.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from .simulation import PARALLEL_MIN_PARTICLES, Simulation
+from .state import ContactLaw, State, random_packing
+
+LAW = ContactLaw(kn=1.0, kt=0.5, mu=1.0, gamma_n=0.5, gamma_t=0.25)
+SKIN = 0.3
+PHI = 0.85
+DT_FRACTION = 0.02  # dt in units of sqrt(m_min / kn), as in the LAMMPS reference
+RELAX_ITER = 2000  # enough to remove the random overlaps (P settles near LAMMPS's 0.032-0.04)
+VELOCITY = 0.01  # standard deviation of each velocity component (about 2 kT/m with T = 1e-4)
+
+
+def md_dt(state: State, law: ContactLaw = LAW) -> float:
+    return DT_FRACTION * math.sqrt(float(state.masses.min()) / law.kn)
+
+
+def prepare_packing(n: int, seed: int = 0, relax_iter: int = RELAX_ITER) -> State:
+    """The benchmark start: a FIRE-relaxed random packing with random velocities, no history."""
+    state = random_packing(n, PHI, seed=seed)
+    Simulation(state, LAW, skin=SKIN).relax(ftol=1e-4, max_iter=relax_iter)
+    rng = np.random.default_rng(seed + 1)
+    state.velocities[:] = rng.normal(0.0, VELOCITY, (n, 2))
+    state.velocities -= np.sum(state.masses[:, None] * state.velocities, axis=0) / state.masses.sum()
+    state.angular_velocities[:] = 0.0
+    return state
+
+
+def tiled_packing(n: int, seed: int = 0, tile: int = 2500) -> State:
+    """About ``n`` disks: a relaxed periodic packing of about ``tile`` disks repeated k x k times.
+
+    A copy of a periodic packing is itself a periodic packing at the same stress, so a large
+    system near force balance costs one small relaxation. The random velocities differ per copy.
+    """
+    k = max(1, round(math.sqrt(n / tile)))
+    n0 = max(2, round(n / (k * k)))
+    base = prepare_packing(n0, seed=seed)
+    box = base.box * k
+    shifts = np.array([(a, b) for a in range(k) for b in range(k)], float) * base.box
+    positions = (base.positions[None, :, :] + shifts[:, None, :]).reshape(-1, 2)
+    radii = np.tile(base.radii, k * k)
+    state = State.from_radii(positions, radii, box, density=1.0)
+    rng = np.random.default_rng(seed + 2)
+    state.velocities[:] = rng.normal(0.0, VELOCITY, (state.n, 2))
+    return state
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _timed_md(state: State, steps: int, threads: int):
+    sim = Simulation(state.copy(), LAW, skin=SKIN, threads=threads)
+    dt = md_dt(state)
+    t0 = time.perf_counter()
+    rebuilds = sim.run_md(steps, dt)
+    return time.perf_counter() - t0, rebuilds, sim
+
+
+def md_throughput(state: State, steps: int, threads: int = 1, repeats: int = 3) -> dict:
+    """Time ``run_md(steps)`` from the same start ``repeats`` times (after a warm-up run)."""
+    _timed_md(state, min(steps, 20), threads)  # compiles or loads the kernels
+    runs = [_timed_md(state, steps, threads) for _ in range(repeats)]
+    seconds = [r[0] for r in runs]
+    t = statistics.median(seconds)
+    n = state.n
+    sim = runs[-1][2]
+    return {
+        "n": n, "steps": steps, "threads": threads, "parallel": sim.parallel,
+        "repeats": repeats,
+        "particle_steps_per_s": n * steps / t,
+        "ns_per_particle_step": 1e9 * t / (n * steps),
+        "seconds": t,
+        "rebuilds": runs[-1][1],
+        "all_seconds": seconds,
+        "all_ns_per_particle_step": [1e9 * s / (n * steps) for s in seconds],
+        "all_rebuilds": [r[1] for r in runs],
+        "pairs_per_particle": len(sim.nlist.nbr) / n,
+        "contacts_per_particle": sim.contacts().count / n,
+        "dt": md_dt(state),
+    }
+
+
+# Run in a fresh interpreter: the first call compiles (empty cache) or loads (warm cache) every
+# kernel the benchmark uses; the second, identical call is warm. Prints one JSON line.
+_PROBE = r"""
+import json, sys, time
+t0 = time.perf_counter()
+from granular_cli import benchmarks
+t1 = time.perf_counter()
+first = benchmarks._probe_call(int(sys.argv[1]), int(sys.argv[2]))
+second = benchmarks._probe_call(int(sys.argv[1]), int(sys.argv[2]))
+print(json.dumps({"import_s": t1 - t0, "first_call_s": first, "warm_call_s": second}))
+"""
+
+
+def _probe_call(n: int, threads: int) -> float:
+    """The kernels of one benchmark (list build, FIRE, MD) on a small system: wall time."""
+    state = random_packing(n, PHI, seed=0)
+    t0 = time.perf_counter()
+    sim = Simulation(state, LAW, skin=SKIN, threads=threads)
+    sim.relax(ftol=1e-4, max_iter=30)
+    sim.run_md(30, md_dt(state))
+    return time.perf_counter() - t0
+
+
+def compile_time(threads: int = 1, cache_dir: str | None = None) -> dict:
+    """Compile cost in fresh processes: ``cold`` with an empty numba cache, then ``warm`` with
+    the cache the cold run left. ``compile_s`` is the first call minus a warm call; the
+    start-up cost a user sees is ``import_s + first_call_s``."""
+    n = PARALLEL_MIN_PARTICLES if threads > 1 else 300
+    out = {"probe_n": n}
+    with tempfile.TemporaryDirectory(prefix="granmod-numba-") as tmp:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir or tmp)
+        for label in ("cold", "warm"):
+            proc = subprocess.run([sys.executable, "-c", _PROBE, str(n), str(threads)], env=env,
+                                  capture_output=True, text=True, timeout=1800)
+            if proc.returncode != 0:
+                raise RuntimeError(f"compile probe failed ({proc.returncode}): {proc.stderr[-2000:]}")
+            res = json.loads(proc.stdout.strip().splitlines()[-1])
+            res["compile_s"] = res["first_call_s"] - res["warm_call_s"]
+            res["startup_s"] = res["import_s"] + res["first_call_s"]
+            out[label] = res
+    return out
+
+
+def bench_md(n: int = 3000, steps: int = 20000, threads: int = 1, repeats: int = 3,
+             seed: int = 0, compile: bool = True) -> dict:
+    """``granmod bench md``: throughput of velocity Verlet on the reference system."""
+    state = prepare_packing(n, seed=seed)
+    result = md_throughput(state, steps, threads=threads, repeats=repeats)
+    if compile:
+        ct = compile_time(threads)
+        result["compile_s"] = {"cold": ct["cold"]["compile_s"], "warm": ct["warm"]["compile_s"]}
+        result["compile"] = ct
+    else:
+        result["compile_s"] = None
+    return result
+
+
+def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0) -> dict:
+    """``granmod bench scale``: wall time, throughput and peak RSS of a short run at large n."""
+    _timed_md(prepare_packing(300, seed=seed, relax_iter=50), 5, 1)  # compile before measuring
+    if threads > 1:
+        _timed_md(prepare_packing(PARALLEL_MIN_PARTICLES, seed=seed, relax_iter=50), 5, threads)
+    rss_base = _rss_mb()
+    t0 = time.perf_counter()
+    state = tiled_packing(n, seed=seed)
+    t_prep = time.perf_counter() - t0
+    seconds, rebuilds, sim = _timed_md(state, steps, threads)
+    return {
+        "n": state.n, "steps": steps, "threads": threads, "parallel": sim.parallel,
+        "seconds": seconds, "prepare_s": t_prep,
+        "ns_per_particle_step": 1e9 * seconds / (state.n * steps),
+        "particle_steps_per_s": state.n * steps / seconds,
+        "rebuilds": rebuilds,
+        "peak_rss_mb": _peak_rss_mb(),
+        "rss_before_mb": rss_base,
+        "pairs_per_particle": len(sim.nlist.nbr) / state.n,
+    }
