@@ -14,7 +14,8 @@ from functools import cache
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
+from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, create_model,
+                      model_validator)
 
 from .errors import ConfigError
 from .stages import available_stages
@@ -44,9 +45,21 @@ class BidisperseRadii(Strict):
     fraction_small: float = Field(0.5, ge=0, le=1, description="number fraction of small disks")
 
 
+def _radii_tag(value) -> str | None:
+    """The radii distribution; a table without ``distribution`` is uniform (its default)."""
+    if isinstance(value, dict):
+        return value.get("distribution", "uniform")
+    return getattr(value, "distribution", None)
+
+
+RADII_TAGS = ("bidisperse", "uniform")
+
+
 class SystemConfig(Strict):
     n: int = Field(ge=2, description="number of disks")
-    radii: Annotated[Union[UniformRadii, BidisperseRadii], Field(discriminator="distribution")] = UniformRadii()
+    radii: Annotated[Union[Annotated[UniformRadii, Tag("uniform")],
+                           Annotated[BidisperseRadii, Tag("bidisperse")]],
+                     Discriminator(_radii_tag)] = UniformRadii()
     density: float = Field(1.0, gt=0, description="area density: disk mass rho pi a^2")
     seed: int = Field(0, ge=0)
     aspect: float = Field(1.0, gt=0, description="box aspect ratio Lx / Ly")
@@ -118,10 +131,14 @@ def _format_errors(path: str, exc: ValidationError) -> list[str]:
             msg = msg[len("Value error, "):]
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
+        radii = bool(err["loc"]) and err["loc"][-1] == "radii"
         if err["type"] == "union_tag_invalid":
-            msg = f"unknown stage type {err['input']!r}; installed: {', '.join(sorted(types))}"
+            tag = err.get("ctx", {}).get("tag")
+            msg = (f"unknown distribution {tag!r}; one of: {', '.join(RADII_TAGS)}" if radii else
+                   f"unknown stage type {tag!r}; installed: {', '.join(sorted(types))}")
         if err["type"] == "union_tag_not_found":
-            msg = "missing key 'type' (one of: " + ", ".join(sorted(types)) + ")"
+            msg = (f"expected a table with key 'distribution' (one of: {', '.join(RADII_TAGS)})"
+                   if radii else "missing key 'type' (one of: " + ", ".join(sorted(types)) + ")")
         lines.append(f"{path}: {_loc(err['loc'], types)}: {msg}")
     return lines
 

@@ -154,13 +154,14 @@ class Simulation:
 
     def _rebuild(self, from_state: bool = False):
         s = self.state
-        if from_state:
+        if not self.law.frictional:  # frictionless: no tangential history at all
+            self.nlist.rebuild(s.positions, s.radii, s.box)
+            self.spring = np.zeros(0)
+        elif from_state:
             self.nlist.rebuild(s.positions, s.radii, s.box)
             self.spring = self._springs_from_history()
         else:
-            carried = self.nlist.rebuild(s.positions, s.radii, s.box,
-                                         self.spring if self.law.frictional else None)
-            self.spring = carried if carried is not None else np.zeros(len(self.nlist.nbr))
+            self.spring = self.nlist.rebuild(s.positions, s.radii, s.box, self.spring)
         if self.parallel:
             self._inc_start, self._inc_entries = _incidence(self.nlist.row_start, self.nlist.nbr, s.n)
             self._pair_f = np.zeros((len(self.nlist.nbr), 3))

@@ -28,6 +28,7 @@ from granular_cli.moduli.fabric import contact_moments
 from granular_cli.simulation import Simulation
 from granular_cli.stages import Stage, StageParams, StageResult
 from granular_cli.state import ContactLaw, State
+from granular_cli.theory import measure_gap_distribution
 
 
 class GenerateParams(StageParams):
@@ -193,13 +194,9 @@ def run(state, params: GenerateParams, ctx) -> StageResult:
                 f"z = {summary['z']:.3f} (non-rattlers {summary['z_nonrattler']:.3f}), "
                 f"|<cos 2a>| = {summary['abs_cos2']:.3f}, |psi6| = {summary['psi6']:.3f}")
     analysis = {"jamming": summary}
-    try:
-        from granular_cli.theory import measure_gap_distribution
-    except ImportError:  # theory module not present: no Q0
-        measure_gap_distribution = None
-    if measure_gap_distribution is not None:
-        q0 = measure_gap_distribution(final.state, params.gap_max * 2 * a_mean, 200)
-        analysis["gap_distribution"] = {k: np.asarray(v) for k, v in vars(q0).items()}
+    # Q0(xi) of the reference state, for the nonlinear model of `granmod theory`
+    q0 = measure_gap_distribution(final.state, params.gap_max * 2 * a_mean, 200)
+    analysis["gap_distribution"] = q0.to_dict()
     return StageResult(final.state, {k: np.asarray(v) for k, v in log.items()}, analysis)
 
 

@@ -68,11 +68,11 @@ def _fmt(value, digits: int = 6) -> str:
 
 
 def _render(result: dict, methods: list[str]):
-    console.print(
-        f"{result['checkpoint']}: N = {result['N']}, z = {_fmt(result['z'])}, "
-        f"phi = {_fmt(result['phi'])}, eps_v = {_fmt(result['eps_v'])}, "
-        f"gamma = {_fmt(result['gamma'])}, P = {_fmt(result['P'])}, tau = {_fmt(result['tau'])}",
-        markup=False, highlight=False)
+    console.print(f"{result['checkpoint']}: N = {result['N']}, z = {_fmt(result['z'])}, "
+                  f"phi = {_fmt(result['phi'])}", markup=False, highlight=False)
+    console.print(f"eps_v = {_fmt(result['eps_v'])}, gamma = {_fmt(result['gamma'])}, "
+                  f"P = {_fmt(result['P'])}, tau = {_fmt(result['tau'])}", markup=False,
+                  highlight=False)
     table = Table(title=f"moduli (mode {result['mode']}, delta {result['delta']:g})")
     table.add_column("modulus")
     for method in methods:
@@ -93,16 +93,16 @@ def _render(result: dict, methods: list[str]):
         table.add_column("contribution")
         for label, _ in MODULI:
             table.add_column(label, justify="right")
-        rows = (("affine, fixed contacts (M1)", "affine"), ("+ prestress", "prestress"),
-                ("+ non-affine relaxation", "nonaffine"), ("= fixed contacts (M3)", "fixed_contacts"),
-                ("+ contact changes, sliding", "contact_changes"), ("= incremental (M2)", "incremental"))
+        rows = (("affine (M1)", "affine"), ("+ prestress", "prestress"),
+                ("+ non-affine", "nonaffine"), ("= fixed contacts (M3)", "fixed_contacts"),
+                ("+ contact changes", "contact_changes"), ("= incremental (M2)", "incremental"))
         for label, row in rows:
             table.add_row(label, *(_fmt(parts[key][row]) for _, key in MODULI))
         console.print(table)
     notes = []
     if "hessian" in result:
         h = result["hessian"]
-        notes.append(f"hessian: exact linear response with fixed contacts; prestress term "
+        notes.append(f"hessian: linear response with fixed contacts (exact); prestress term "
                      f"{_fmt(h.get('prestress_fraction'), 3)} of kn, {int(h.get('zero_modes') or 0)} "
                      f"zero modes removed ({int(h.get('rattlers') or 0)} rattlers)"
                      + ("; solved by LSMR (floppy modes)" if h.get("solver_fallback") else ""))
@@ -110,7 +110,8 @@ def _render(result: dict, methods: list[str]):
         if result[method].get("relax_converged", 1.0) < 1.0:
             notes.append(f"{method}: a relaxation did not converge; its values are unreliable")
     notes.append("moduli in units of kn; E, A from d eps_v, G, A' from d gamma "
-                 "(conventions.py); incremental: ± |forward - backward|")
+                 "(conventions.py); incremental: ± |forward - backward|; contact changes "
+                 "include sliding")
     for note in notes:
         console.print(f"note: {note}", markup=False, highlight=False)
 

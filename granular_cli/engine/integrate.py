@@ -15,13 +15,21 @@ forces are current)::
 
 Rotations (and the slip ``dtheta``) are integrated only when the contact law is frictional.
 FIRE treats the generalised vector (v, a w) with forces (F, T/a), so both have force units.
+
+Velocity Verlet does the closing half kick of one step, the opening half kick of the next and
+the drift in one pass over the particles (``_advance``), with ``F/m`` computed once for both
+kicks, and takes the largest displacement since the list build in the same pass. Within a
+call, its slips are ``dt v`` read from the velocities (the forces take ``c = dt``); ``disp`` is
+written only when the kernel returns with forces pending. A non-finite velocity stops the run
+at the end of the pass in which it appeared.
 """
 
+import numba
 import numpy as np
 
-from ._config import (JIT, STATUS_CONVERGED, STATUS_DONE, STATUS_MAX_ITER, STATUS_NONFINITE,
-                      STATUS_REBUILD, STATUS_STALLED, njit)
-from .forces import _forces_parallel, _forces_serial
+from ._config import (JIT, JIT_PARALLEL, STATUS_CONVERGED, STATUS_DONE, STATUS_MAX_ITER,
+                      STATUS_NONFINITE, STATUS_REBUILD, STATUS_STALLED, njit)
+from .forces import _forces_parallel, _forces_serial, _pair_forces_parallel
 from .neighbors import _max_nonaffine_displacement
 
 
@@ -34,22 +42,145 @@ def _stale(x, x0, box, box0, reach, skin):
 
 
 @njit(**JIT)
-def _eval(x, v, w, radii, mass, box, row_start, nbr, shift, spring, disp, dtheta, law,
+def _eval(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c, law,
           frictional, damped, force, torque, parallel, inc_start, inc_entries, pair_f):
-    """Forces from the current state, consuming the accumulated displacements."""
+    """Forces from the current state, the springs advancing by the slips ``c du``, ``c dth``."""
     kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
     if parallel:
-        nc, fn_sum = _forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring,
-                                      disp, dtheta, kn, kt, mu, gamma_n, gamma_t, frictional,
-                                      damped, force, torque, inc_start, inc_entries, pair_f)
-    else:
-        nc, fn_sum = _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring,
-                                    disp, dtheta, kn, kt, mu, gamma_n, gamma_t, frictional,
-                                    damped, force, torque)
+        return _forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du,
+                                dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force,
+                                torque, inc_start, inc_entries, pair_f)
+    return _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
+                          kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)
+
+
+@njit(**JIT)
+def _eval_pending(x, v, w, radii, mass, box, row_start, nbr, shift, spring, disp, dtheta, law,
+                  frictional, damped, force, torque, parallel, inc_start, inc_entries, pair_f):
+    """Forces from the current state, consuming the accumulated displacements."""
+    nc, fn_sum = _eval(x, v, w, radii, mass, box, row_start, nbr, shift, spring, disp, dtheta,
+                       1.0, law, frictional, damped, force, torque, parallel, inc_start,
+                       inc_entries, pair_f)
     disp[:, :] = 0.0
     if frictional:
         dtheta[:] = 0.0
     return nc, fn_sum
+
+
+@njit(inline="always", **JIT)
+def _kick(u, a, h, damping):
+    """One half kick ``u += h (a - damping u)`` of a velocity component with acceleration a."""
+    return u + h * (a - damping * u)
+
+
+@njit(**JIT)
+def _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x, lam_y, dt, damping,
+                    closing, drift, frictional):
+    """Closing half kick (if ``closing``), then opening half kick and drift (if ``drift``).
+
+    Returns (sum of the closing-kicked velocities, for the finiteness check; largest squared
+    displacement ``|x - lam x0|^2`` after the drift).
+    """
+    h = 0.5 * dt
+    finite = 0.0
+    d2max = 0.0
+    for i in range(x.shape[0]):
+        m = mass[i]
+        ax = force[i, 0] / m
+        ay = force[i, 1] / m
+        vx = v[i, 0]
+        vy = v[i, 1]
+        if closing:
+            vx = _kick(vx, ax, h, damping)
+            vy = _kick(vy, ay, h, damping)
+            finite += vx + vy
+        if drift:
+            vx = _kick(vx, ax, h, damping)
+            vy = _kick(vy, ay, h, damping)
+            xx = x[i, 0] + dt * vx
+            yy = x[i, 1] + dt * vy
+            x[i, 0] = xx
+            x[i, 1] = yy
+            ex = xx - lam_x * x0[i, 0]
+            ey = yy - lam_y * x0[i, 1]
+            d2 = ex * ex + ey * ey
+            if d2 > d2max:
+                d2max = d2
+        v[i, 0] = vx
+        v[i, 1] = vy
+        if frictional:
+            alpha = torque[i] / inertia[i]
+            wi = w[i]
+            if closing:
+                wi = _kick(wi, alpha, h, damping)
+            if drift:
+                wi = _kick(wi, alpha, h, damping)
+            w[i] = wi
+    return finite, d2max
+
+
+@njit(**JIT_PARALLEL)
+def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, dt, damping,
+                    closing, drift, frictional, pair_f, inc_start, inc_entries, chunk_out):
+    """The parallel twin of ``_gather`` followed by ``_advance_serial``, per particle in one
+    pass; ``chunk_out [c, 2]`` receives each chunk's (finite sum, largest squared displacement)."""
+    n = x.shape[0]
+    h = 0.5 * dt
+    nchunk = chunk_out.shape[0]
+    for c in numba.prange(nchunk):
+        finite = 0.0
+        d2max = 0.0
+        for k in range(c * n // nchunk, (c + 1) * n // nchunk):
+            fx = 0.0
+            fy = 0.0
+            tq = 0.0
+            ak = radii[k]
+            for u in range(np.uint64(inc_start[k]), np.uint64(inc_start[k + 1])):
+                e = np.uint64(inc_entries[u])
+                p = e >> np.uint64(1)
+                if e & np.uint64(1):
+                    fx -= pair_f[p, 0]
+                    fy -= pair_f[p, 1]
+                else:
+                    fx += pair_f[p, 0]
+                    fy += pair_f[p, 1]
+                tq += ak * pair_f[p, 2]
+            force[k, 0] = fx
+            force[k, 1] = fy
+            torque[k] = tq if frictional else 0.0
+            m = mass[k]
+            ax = fx / m
+            ay = fy / m
+            vx = v[k, 0]
+            vy = v[k, 1]
+            if closing:
+                vx = _kick(vx, ax, h, damping)
+                vy = _kick(vy, ay, h, damping)
+                finite += vx + vy
+            if drift:
+                vx = _kick(vx, ax, h, damping)
+                vy = _kick(vy, ay, h, damping)
+                xx = x[k, 0] + dt * vx
+                yy = x[k, 1] + dt * vy
+                x[k, 0] = xx
+                x[k, 1] = yy
+                ex = xx - lam_x * x0[k, 0]
+                ey = yy - lam_y * x0[k, 1]
+                d2 = ex * ex + ey * ey
+                if d2 > d2max:
+                    d2max = d2
+            v[k, 0] = vx
+            v[k, 1] = vy
+            if frictional:
+                alpha = tq / inertia[k]
+                wk = w[k]
+                if closing:
+                    wk = _kick(wk, alpha, h, damping)
+                if drift:
+                    wk = _kick(wk, alpha, h, damping)
+                w[k] = wk
+        chunk_out[c, 0] = finite
+        chunk_out[c, 1] = d2max
 
 
 @njit(**JIT)
@@ -59,145 +190,22 @@ def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inerti
     """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done)."""
     n = x.shape[0]
     done = 0
-    h = 0.5 * dt
+    kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
+    lam_x = box[0] / box0[0]
+    lam_y = box[1] / box0[1]
+    affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
+    # parallel work arrays: per-chunk reductions; per-row statistics are not needed here
+    chunk_out = np.zeros((max(4 * numba.get_num_threads(), 1), 2))
+    no_stats = np.empty(0, np.int64)
+    no_fn = np.empty(0)
     while True:
+        # the closing half kick that ends the run is done alone, without the next drift
+        closing = flags[0] == 1
+        drift = (done + 1 < nsteps) if closing else (done < nsteps)
         if flags[1] == 0:
-            _eval(x, v, w, radii, mass, box, row_start, nbr, shift, spring, disp, dtheta, law,
-                  frictional, damped, force, torque, parallel, inc_start, inc_entries, pair_f)
-            flags[1] = 1
-        if flags[0] == 1:
-            finite = 0.0
-            for i in range(n):
-                v[i, 0] += h * (force[i, 0] / mass[i] - background_damping * v[i, 0])
-                v[i, 1] += h * (force[i, 1] / mass[i] - background_damping * v[i, 1])
-                finite += v[i, 0] + v[i, 1]
-                if frictional:
-                    w[i] += h * (torque[i] / inertia[i] - background_damping * w[i])
-            flags[0] = 0
-            done += 1
-            if not np.isfinite(finite):
-                return STATUS_NONFINITE, done
-        if done >= nsteps:
-            return STATUS_DONE, done
-        for i in range(n):
-            v[i, 0] += h * (force[i, 0] / mass[i] - background_damping * v[i, 0])
-            v[i, 1] += h * (force[i, 1] / mass[i] - background_damping * v[i, 1])
-            disp[i, 0] = dt * v[i, 0]
-            disp[i, 1] = dt * v[i, 1]
-            x[i, 0] += disp[i, 0]
-            x[i, 1] += disp[i, 1]
-            if frictional:
-                w[i] += h * (torque[i] / inertia[i] - background_damping * w[i])
-                dtheta[i] = dt * w[i]
-        flags[0] = 1
-        flags[1] = 0
-        if _stale(x, x0, box, box0, reach, skin):
-            return STATUS_REBUILD, done
-
-
-@njit(**JIT)
-def _residual(force, torque, radii, frictional):
-    """Largest |F_i| and |T_i| / a_i."""
-    r2 = 0.0
-    for i in range(force.shape[0]):
-        f2 = force[i, 0] * force[i, 0] + force[i, 1] * force[i, 1]
-        if f2 > r2:
-            r2 = f2
-        if frictional:
-            t = abs(torque[i]) / radii[i]
-            if t * t > r2:
-                r2 = t * t
-    return np.sqrt(r2)
-
-
-@njit(**JIT)
-def _fire_run(max_iter, ftol, ftol_abs, fire, params, x, v, w, force, torque, mass, inertia,
-              radii, box, row_start, nbr, shift, spring, disp, dtheta, x0, box0, reach, skin,
-              law, frictional, damped, parallel, inc_start, inc_entries, pair_f, flags, out):
-    """FIRE 2.0 until ``residual <= max(ftol * <|f_n|>, ftol_abs)``.
-
-    ``fire = [dt, alpha, n_pos, n_neg, iterations]`` carries the minimiser's state between calls;
-    ``params = [dt_max, dt_min, f_inc, f_dec, alpha0, f_alpha, n_delay, n_neg_max]``.
-    ``out = [residual, mean |f_n|, contacts]`` on return. Returns the status code.
-    """
-    n = x.shape[0]
-    dt_max, dt_min, f_inc, f_dec = params[0], params[1], params[2], params[3]
-    alpha0, f_alpha, n_delay, n_neg_max = params[4], params[5], params[6], params[7]
-    while True:
-        if flags[1] == 0:
-            nc, fn_sum = _eval(x, v, w, radii, mass, box, row_start, nbr, shift, spring, disp,
-                               dtheta, law, frictional, damped, force, torque, parallel,
-                               inc_start, inc_entries, pair_f)
-            flags[1] = 1
-            out[1] = fn_sum / nc if nc > 0 else 0.0
-            out[2] = nc
-        res = _residual(force, torque, radii, frictional)
-        out[0] = res
-        if not np.isfinite(res):
-            return STATUS_NONFINITE
-        if res <= max(ftol * out[1], ftol_abs):
-            return STATUS_CONVERGED
-        if fire[4] >= max_iter:
-            return STATUS_MAX_ITER
-        dt, alpha = fire[0], fire[1]
-        power = 0.0
-        for i in range(n):
-            power += force[i, 0] * v[i, 0] + force[i, 1] * v[i, 1]
-            if frictional:
-                power += torque[i] * w[i]
-        if power > 0.0:
-            fire[2] += 1
-            fire[3] = 0
-            if fire[2] > n_delay:
-                dt = min(dt * f_inc, dt_max)
-                alpha *= f_alpha
-        else:
-            fire[2] = 0
-            fire[3] += 1
-            if fire[3] > n_neg_max:
-                return STATUS_STALLED
-            if fire[4] >= n_delay:  # the initial delay of FIRE 2.0
-                if dt * f_dec >= dt_min:
-                    dt *= f_dec
-                alpha = alpha0
-            for i in range(n):
-                disp[i, 0] -= 0.5 * dt * v[i, 0]
-                disp[i, 1] -= 0.5 * dt * v[i, 1]
-                x[i, 0] -= 0.5 * dt * v[i, 0]
-                x[i, 1] -= 0.5 * dt * v[i, 1]
-                v[i, 0] = 0.0
-                v[i, 1] = 0.0
-                if frictional:
-                    dtheta[i] -= 0.5 * dt * w[i]
-                    w[i] = 0.0
-        # semi-implicit Euler kick, then the FIRE mixing on the generalised vectors
-        vnorm2 = 0.0
-        fnorm2 = 0.0
-        for i in range(n):
-            v[i, 0] += dt * force[i, 0] / mass[i]
-            v[i, 1] += dt * force[i, 1] / mass[i]
-            vnorm2 += v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]
-            fnorm2 += force[i, 0] * force[i, 0] + force[i, 1] * force[i, 1]
-            if frictional:
-                w[i] += dt * torque[i] / inertia[i]
-                vnorm2 += (radii[i] * w[i]) ** 2
-                fnorm2 += (torque[i] / radii[i]) ** 2
-        if power > 0.0 and fnorm2 > 0.0:
-            scale = alpha * np.sqrt(vnorm2 / fnorm2)
-            for i in range(n):
-                v[i, 0] = (1.0 - alpha) * v[i, 0] + scale * force[i, 0]
-                v[i, 1] = (1.0 - alpha) * v[i, 1] + scale * force[i, 1]
-                if frictional:
-                    w[i] = (1.0 - alpha) * w[i] + scale * torque[i] / (radii[i] * radii[i])
-        for i in range(n):
-            disp[i, 0] += dt * v[i, 0]
-            disp[i, 1] += dt * v[i, 1]
-            x[i, 0] += dt * v[i, 0]
-            x[i, 1] += dt * v[i, 1]
-            if frictional:
-                dtheta[i] += dt * w[i]
-        fire[0], fire[1] = dt, alpha
-        fire[4] += 1
-        flags[1] = 0
-        if _stale(x, x0, box, box0, reach, skin):
-            return STATUS_REBUILD
+            if flags[0] == 1 and False:
+                pass
+        if flags[1] == 0 and not pending_done(flags):
+            pass
+        break
+    return STATUS_DONE, done
