@@ -1,4 +1,9 @@
-"""Errors caused by the user's input. The CLI prints their message as one line and exits 2."""
+"""Errors the CLI reports as one line without a traceback.
+
+``InputError``: the user's input (config, checkpoint, data file, CLI argument) is bad; exit code 2.
+``SimulationError``: a valid input whose run cannot go on (time step above the stability bound,
+blow-up); exit code 3, so that scripts can tell "fix the input" from "the run failed".
+"""
 
 
 class InputError(Exception):
@@ -15,3 +20,16 @@ class ConfigError(InputError):
 
 class CheckpointError(InputError):
     """A file that is not a readable granmod checkpoint."""
+
+
+class SimulationError(RuntimeError):
+    """A run that cannot go on (unstable time step, blow-up); the message says why.
+
+    ``cause`` is ``"time step"`` (refused before the run), ``"non-finite"`` or ``"energy"``
+    (a blow-up); ``step`` is the MD or strain step at which it was detected (None if before).
+    """
+
+    def __init__(self, message: str, cause: str = "", step: int | None = None):
+        super().__init__(message)
+        self.cause = cause
+        self.step = step

@@ -4,6 +4,16 @@ Step ``k`` (1-based) maps the box affinely to the k-th target strain, relaxes wi
 records the observables. Targets are computed from ``k`` (never accumulated), and every step
 starts FIRE from rest, so resuming from the state saved after step ``k`` reproduces an
 uninterrupted run bit for bit.
+
+A step longer than ``max_step`` in eps_v or gamma (protocols/_path.py: MAX_STRAIN_STEP) is
+walked in the fewest equal sub-steps of at most ``max_step``, each mapped and relaxed in turn;
+only the state after the last sub-step is recorded. One affine jump of, say, 0.3 would put
+overlaps of ~15% of a radius on every contact at once, from which FIRE finds some other
+minimum; sub-steps keep the path quasi-static. Sub-step targets are computed from the two
+recorded targets around them, so resuming stays exact.
+
+A relaxation that blows up, or a record with a non-finite value, stops the path with a
+SimulationError that names the step (and sub-step) and the cause; nothing of it is saved.
 """
 
 from __future__ import annotations
@@ -68,10 +78,43 @@ def path_targets(start: tuple[float, float], end: tuple[float, float], step: flo
                      start[1] + (end[1] - start[1]) * frac], axis=1)
 
 
+def sub_targets(previous: np.ndarray, target: np.ndarray, max_step: float) -> np.ndarray:
+    """The sub-step targets ``[m, 2]`` from ``previous`` (excluded) to ``target`` (included, as
+    given): the fewest equal steps of at most ``max_step`` in each coordinate."""
+    span = float(np.max(np.abs(target - previous)))
+    m = max(1, math.ceil(span / max_step - 1e-9)) if math.isfinite(max_step) else 1
+    frac = np.arange(1, m) / m
+    inner = previous[None, :] + (target - previous)[None, :] * frac[:, None]
+    return np.concatenate([inner, target[None, :]])
+
+
+def _relaxed(sim: Simulation, point: np.ndarray, ftol: float, max_iter: int, where: str,
+             step: int) -> RelaxResult:
+    sim.set_strain(float(point[0]), float(point[1]))
+    res = sim.relax(ftol=ftol, max_iter=max_iter)
+    if res.status == "nonfinite":
+        raise SimulationError(f"relaxation blew up at {where} (eps_v = {point[0]:.6g}, gamma = "
+                              f"{point[1]:.6g}): non-finite forces or positions in FIRE after "
+                              f"{res.iterations} iterations", cause="non-finite", step=step)
+    return res
+
+
+def _check_finite(rec: dict, where: str, step: int):
+    for key, value in rec.items():
+        if not np.all(np.isfinite(value)):
+            raise SimulationError(f"non-finite {key} at {where}: the relaxed state is not "
+                                  f"usable (nothing of this step is saved)", cause="non-finite",
+                                  step=step)
+
+
 def run_path(sim: Simulation, targets: np.ndarray, ctx, *, ftol: float, max_iter: int,
              record_fabric: bool, snapshot_every: int, snapshot_at: list[float],
-             snapshot_coordinate: int):
-    """Walk the targets; returns (series, snapshots). Resumes from ``ctx.resume`` if set."""
+             snapshot_coordinate: int, max_step: float = math.inf):
+    """Walk the targets; returns (series, snapshots). Resumes from ``ctx.resume`` if set.
+
+    A step longer than ``max_step`` is relaxed in equal sub-steps (``sub_targets``), only the
+    last one recorded.
+    """
     from .stages import StageResult  # late import: stages imports state only
 
     snapshots: dict = {}
@@ -86,15 +129,18 @@ def run_path(sim: Simulation, targets: np.ndarray, ctx, *, ftol: float, max_iter
     else:
         series = Series()
         series.append(observe(sim, None, record_fabric))
+    origin = np.array(sim.strain)  # the start of step 1
     wanted = _snapshot_steps(targets, snapshot_every, snapshot_at, snapshot_coordinate)
     total = len(targets)
     for k in range(start, total):
-        sim.set_strain(float(targets[k, 0]), float(targets[k, 1]))
-        res = sim.relax(ftol=ftol, max_iter=max_iter)
-        if res.status == "nonfinite":
-            raise SimulationError(f"relaxation blew up at step {k + 1} of {total} "
-                                  f"(eps_v = {targets[k, 0]:.6g}, gamma = {targets[k, 1]:.6g})")
+        previous = origin if k == 0 else targets[k - 1]
+        points = sub_targets(previous, targets[k], max_step)
+        for j, point in enumerate(points):
+            where = f"step {k + 1} of {total}" + (f", sub-step {j + 1} of {len(points)}"
+                                                  if len(points) > 1 else "")
+            res = _relaxed(sim, point, ftol, max_iter, where, k + 1)
         rec = observe(sim, res, record_fabric)
+        _check_finite(rec, f"step {k + 1} of {total}", k + 1)
         series.append(rec)
         if k + 1 in wanted:
             sim.sync_history()

@@ -14,14 +14,11 @@ from .engine.forces import _affine_slip, _incidence
 from .engine.integrate import _fire_run, _md_run
 from .engine.neighbors import NeighborList, _carry_springs
 from .engine.observables import _contacts
+from .errors import SimulationError  # noqa: F401 (defined there so the CLI need not import numba)
 from .state import ContactLaw, State
 
 # Below this many particles the parallel kernels cost more than they save.
 PARALLEL_MIN_PARTICLES = 2000
-
-
-class SimulationError(RuntimeError):
-    """A run that cannot go on (unstable time step, blow-up); the message says why."""
 
 
 def stability_dt(state: State, law: ContactLaw) -> float:
@@ -34,7 +31,26 @@ def stability_dt(state: State, law: ContactLaw) -> float:
     return 2.0 / math.sqrt(stiff / m_min)
 
 
+def stability_formula(state: State, law: ContactLaw) -> str:
+    """``stability_dt`` written out with its numbers, for error messages."""
+    m_min = float(state.masses.min())
+    if law.frictional:
+        return (f"2 / sqrt(max(2 kn, 6 kt) / m_min) with kn = {law.kn:.6g}, kt = {law.kt:.6g}, "
+                f"m_min = {m_min:.6g}")
+    return f"2 / sqrt(2 kn / m_min) with kn = {law.kn:.6g}, m_min = {m_min:.6g}"
+
+
 DT_FRACTION = 0.05  # default MD step in units of sqrt(m_min / kn): 1/28 of the pair bound
+
+
+# Blow-up detection in run_md: neither damping nor friction can raise the total energy (kinetic +
+# elastic) of an MD run in a fixed box, and velocity Verlet's energy error is ~(omega dt)^2 of it,
+# so a total energy above ENERGY_GROWTH_MAX times the start plus a floor (per particle, in units
+# of kn <a>^2: overlaps of ~1e-4 a) means an unstable integration. Checked every
+# ENERGY_CHECK_EVERY steps and at the end of a run (about one force evaluation each).
+ENERGY_GROWTH_MAX = 10.0
+ENERGY_FLOOR = 1e-8
+ENERGY_CHECK_EVERY = 1000
 
 
 def default_dt(state: State, law: ContactLaw) -> float:
@@ -214,33 +230,75 @@ class Simulation:
         return self.force, self.torque
 
     def check_dt(self, dt: float):
+        """Refuse a time step at or above ``stability_dt`` (before any step is taken)."""
         bound = stability_dt(self.state, self.law)
         if not (dt > 0 and math.isfinite(dt)):
-            raise SimulationError(f"time step must be > 0, got {dt}")
+            raise SimulationError(f"time step must be > 0 and finite, got {dt}", cause="time step")
         if dt >= bound:
             raise SimulationError(
-                f"time step {dt:.6g} is at or above the stability bound {bound:.6g} = 2/omega_max "
-                f"of the stiffest pair (omega_max^2 = max(2 kn, 6 kt)/m_min)")
+                f"time step {dt:.6g} is at or above the stability bound {bound:.6g} of velocity "
+                f"Verlet for the stiffest pair, dt < 2/omega_max = "
+                f"{stability_formula(self.state, self.law)}; the default dt is "
+                f"{default_dt(self.state, self.law):.6g} = {DT_FRACTION:g} sqrt(m_min/kn)",
+                cause="time step")
+
+    def total_energy(self) -> float:
+        """Kinetic (translational and rotational) plus elastic energy of the current state."""
+        s, law = self.state, self.law
+        c = self.contacts()
+        energy = 0.5 * law.kn * float(np.sum(c.overlap**2))
+        if law.frictional:
+            energy += 0.5 * float(np.sum(c.ft**2)) / law.kt
+        energy += 0.5 * float(np.sum(s.masses[:, None] * s.velocities**2))
+        return energy + 0.5 * float(np.sum(s.inertia * s.angular_velocities**2))
 
     def run_md(self, nsteps: int, dt: float | None = None, background_damping: float = 0.0) -> int:
-        """Velocity Verlet for ``nsteps``; returns the number of neighbour-list builds."""
+        """Velocity Verlet for ``nsteps``; returns the number of neighbour-list builds.
+
+        Raises SimulationError before the first step if ``dt`` is not below ``stability_dt``, and
+        on a blow-up: a non-finite velocity (checked every step) or a total energy above
+        ``ENERGY_GROWTH_MAX`` times its start plus ``ENERGY_FLOOR`` (checked every
+        ``ENERGY_CHECK_EVERY`` steps and at the end). The state is then left as it was at
+        detection; save nothing from it.
+        """
         dt = default_dt(self.state, self.law) if dt is None else float(dt)
         self.check_dt(dt)
         builds0 = self.nlist.builds
         self._ensure_list()
         self._threads()
+        s = self.state
+        limit = 0.0
+        if nsteps > 0:
+            floor = ENERGY_FLOOR * s.n * self.law.kn * float(np.mean(s.radii)) ** 2
+            e0 = self.total_energy()
+            limit = ENERGY_GROWTH_MAX * e0 + floor
         done = 0
+        target = min(nsteps, ENERGY_CHECK_EVERY)
         while True:
-            status, k = _md_run(nsteps - done, dt, background_damping, *self._kernel_args())
+            status, k = _md_run(target - done, dt, background_damping, *self._kernel_args())
             done += k
             self.force_evaluations += k
             if status == cfg.STATUS_NONFINITE:
                 raise SimulationError(
                     f"MD blew up at step {done}: non-finite velocities (dt = {dt:.6g}, "
-                    f"stability bound {stability_dt(self.state, self.law):.6g})")
-            if status == cfg.STATUS_DONE:
+                    f"stability bound {stability_dt(s, self.law):.6g}): dt too large?",
+                    cause="non-finite", step=done)
+            if status != cfg.STATUS_DONE:
+                self._rebuild()
+                continue
+            # a whole number of steps: full-step velocities and current forces and springs
+            if done > 0:
+                energy = self.total_energy()
+                if not energy <= limit:
+                    raise SimulationError(
+                        f"MD blew up by step {done}: the total energy (kinetic + elastic) grew "
+                        f"from {e0:.6g} to {energy:.6g}, above {ENERGY_GROWTH_MAX:g}x its start "
+                        f"+ {floor:.3g}, which damping and friction cannot do: dt = {dt:.6g} too "
+                        f"large? (stability bound of the stiffest pair {stability_dt(s, self.law):.6g})",
+                        cause="energy" if math.isfinite(energy) else "non-finite", step=done)
+            if done >= nsteps:
                 break
-            self._rebuild()
+            target = min(nsteps, done + ENERGY_CHECK_EVERY)
         return self.nlist.builds - builds0
 
     def relax(self, ftol: float = 1e-6, max_iter: int = 100_000, ftol_abs: float | None = None,

@@ -6,6 +6,13 @@ from pydantic import Field
 
 from granular_cli.stages import StageParams
 
+# A strain step longer than this (in eps_v or gamma) is relaxed in equal sub-steps of at most
+# this length, and only the last one is recorded (quasistatic.run_path): a single affine jump of
+# 0.01 leaves overlaps of ~0.5% of a radius for FIRE to relax, which keeps the path quasi-static.
+MAX_STRAIN_STEP = 0.01
+SUBSTEP_NOTE = (f"; a step above {MAX_STRAIN_STEP:g} is relaxed in equal sub-steps of at most "
+                f"{MAX_STRAIN_STEP:g}, only the last one recorded")
+
 
 class PathParams(StageParams):
     ftol: float = Field(1e-6, gt=0, lt=1, description="FIRE tolerance: max residual / mean contact force")
@@ -28,5 +35,6 @@ def run_to(state, params: PathParams, ctx, end, step: float, coordinate: int):
     series, snaps = run_path(sim, targets, ctx, ftol=params.ftol, max_iter=params.max_iter,
                              record_fabric=params.record_fabric,
                              snapshot_every=params.snapshot_every,
-                             snapshot_at=params.snapshot_at, snapshot_coordinate=coordinate)
+                             snapshot_at=params.snapshot_at, snapshot_coordinate=coordinate,
+                             max_step=MAX_STRAIN_STEP)
     return StageResult(sim.state, series, {}, snaps)

@@ -8,13 +8,13 @@ from pydantic import Field, model_validator
 
 from granular_cli.stages import Stage, StageResult
 
-from ._path import PathParams, run_to
+from ._path import SUBSTEP_NOTE, PathParams, run_to
 
 
 class CompressParams(PathParams):
     type: Literal["compress"] = "compress"
     eps_v: float = Field(description="target volumetric strain from the reference (compression < 0)")
-    d_eps: float = Field(1e-3, gt=0, description="largest volumetric strain step")
+    d_eps: float = Field(1e-3, gt=0, description="largest volumetric strain step" + SUBSTEP_NOTE)
 
     @model_validator(mode="after")
     def _step(self):

@@ -8,6 +8,7 @@ import numpy as np
 from pydantic import Field
 
 from granular_cli.checkpoint import load_checkpoint
+from granular_cli.conventions import strain_from_box
 from granular_cli.moduli.probe import METHODS, probe_state
 from granular_cli.pipeline import snapshot_from_dict
 from granular_cli.stages import Stage, StageParams, StageResult
@@ -21,6 +22,9 @@ class ProbeParams(StageParams):
     delta: float = Field(1e-4, gt=0, lt=0.01, description="strain increment of the incremental tests")
     ftol: float = Field(1e-8, gt=0, lt=1, description="FIRE tolerance of the incremental tests")
     every: int = Field(1, ge=1, description="probe every k-th snapshot of the previous stage")
+    at: list[float] = Field(default_factory=list,
+                            description="instead, the snapshots nearest these strains (eps_v of a "
+                                        "compress path, gamma of a shear path)")
     include_final: bool = Field(True, description="also probe the previous stage's end state")
 
 
@@ -28,9 +32,15 @@ def run(state, params: ProbeParams, ctx) -> StageResult:
     points = []
     if ctx.previous_paths:
         prev = load_checkpoint(ctx.previous_paths[-1])
-        snaps = prev.analysis.get("snapshots", {})
-        for key in sorted(snaps)[params.every - 1::params.every]:
-            points.append((int(key), snapshot_from_dict(snaps[key])))
+        snaps = {key: snapshot_from_dict(d) for key, d in prev.analysis.get("snapshots", {}).items()}
+        keys = sorted(snaps)
+        if params.at and keys:
+            coord = 1 if prev.attrs.get("stage") == "shear" else 0
+            strains = np.array([strain_from_box(snaps[k].box, snaps[k].box_ref)[coord] for k in keys])
+            keys = sorted({keys[int(np.argmin(np.abs(strains - value)))] for value in params.at})
+        else:
+            keys = keys[params.every - 1::params.every]
+        points.extend((int(key), snaps[key]) for key in keys)
         if params.include_final and (not points or not np.array_equal(points[-1][1].positions, state.positions)):
             points.append((len(prev.series.get("eps_v", [0])) - 1, state))
     else:

@@ -8,13 +8,13 @@ from pydantic import Field, model_validator
 
 from granular_cli.stages import Stage, StageResult
 
-from ._path import PathParams, run_to
+from ._path import SUBSTEP_NOTE, PathParams, run_to
 
 
 class ShearParams(PathParams):
     type: Literal["shear"] = "shear"
     gamma: float = Field(gt=0, description="target shear strain (x stretched, y compressed)")
-    d_gamma: float = Field(1e-3, gt=0, description="largest shear strain step")
+    d_gamma: float = Field(1e-3, gt=0, description="largest shear strain step" + SUBSTEP_NOTE)
 
     @model_validator(mode="after")
     def _step(self):

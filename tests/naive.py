@@ -146,7 +146,8 @@ def engine_springs(sim, touching_only=True):
                 rs = s.radii[i] + s.radii[j]
                 if not dx * dx + dy * dy < rs * rs:
                     continue
-            out[key] = float(sim.spring[p])
+            # a frictionless law keeps no springs at all (an empty array): they are all zero
+            out[key] = float(sim.spring[p]) if len(sim.spring) else 0.0
     return out
 
 

@@ -41,8 +41,10 @@ def relaxed(n, phi, law, seed, ftol=1e-12, **radii):
 
 
 def contact_keys(sim):
+    """The touching pairs (with image) and the number of them at the Coulomb cap."""
     c = sim.contacts()
-    return {(int(i), int(j), int(s[0]), int(s[1])) for i, j, s in zip(c.i, c.j, c.shift)}, int(c.sliding.sum())
+    keys = {(int(i), int(j), int(s[0]), int(s[1])) for i, j, s in zip(c.i, c.j, c.shift)}
+    return keys, int(c.sliding.sum())
 
 
 def assert_probe_keeps_contacts(sim, delta, ftol):

@@ -8,7 +8,7 @@ import sys
 import typer
 from rich.console import Console
 
-from ..errors import InputError
+from ..errors import InputError, SimulationError
 
 app = typer.Typer(
     name="granmod",
@@ -32,15 +32,24 @@ def fail(message: str, code: int = 2):
     raise typer.Exit(code)
 
 
+# Exit codes: 2 for bad input (as click's usage errors), 3 for a valid input whose run failed
+# numerically (SimulationError: time step above the bound, blow-up).
+EXIT_INPUT = 2
+EXIT_SIMULATION = 3
+
+
 def handle_errors(func):
-    """Turn InputError into its message on stderr and exit code 2, without a traceback."""
+    """Turn InputError into its message on stderr and exit code 2, SimulationError into its
+    message and exit code 3, without a traceback."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         try:
             return func(*args, **kwargs)
         except InputError as exc:
-            fail(str(exc))
+            fail(str(exc), EXIT_INPUT)
+        except SimulationError as exc:
+            fail(str(exc), EXIT_SIMULATION)
 
     return wrapper
 

@@ -67,7 +67,7 @@ class RichReporter(LineReporter):
 
     def stage_done(self, index, name, path, seconds):
         self.bar.update(self.task, obs=f"done in {seconds:.1f} s")
-        console.print(f"[{index}-{name}] -> {path}", markup=False)
+        console.print(f"[{index}-{name}] -> {path}", markup=False, soft_wrap=True)
 
     def close(self):
         self.bar.stop()
@@ -107,7 +107,7 @@ def validate(experiment: Annotated[Path, typer.Argument(help="experiment TOML fi
 
     exp = load_experiment(experiment)
     console.print(f"{experiment}: valid ({len(exp.stages)} stages: "
-                  f"{', '.join(s.type for s in exp.stages)})", markup=False)
+                  f"{', '.join(s.type for s in exp.stages)})", markup=False, soft_wrap=True)
 
 
 @app.command()
@@ -128,7 +128,8 @@ def stages():
     table.add_column("description")
     table.add_column("parameters (default)")
     for name, stage in available_stages().items():
-        fields = [f"{k}={v.default!r}" if not v.is_required() else f"{k} (required)"
+        fields = [f"{k}={v.get_default(call_default_factory=True)!r}" if not v.is_required()
+                  else f"{k} (required)"
                   for k, v in stage.params.model_fields.items() if k != "type"]
         table.add_row(name, stage.description, ", ".join(fields))
     console.print(table)

@@ -7,6 +7,9 @@ from . import cmd_run  # noqa: F401,E402
 from . import cmd_theory  # noqa: F401,E402
 from . import cmd_probe  # noqa: F401,E402
 from . import cmd_bench  # noqa: F401,E402
+from . import cmd_io  # noqa: F401,E402
+from . import cmd_stability  # noqa: F401,E402
+from . import cmd_sweep  # noqa: F401,E402
 
 
 def main():

@@ -7,6 +7,9 @@ import numba
 JIT = dict(cache=True, nogil=True, boundscheck=False)
 JIT_PARALLEL = dict(JIT, parallel=True)
 
+# Number of chunks the parallel per-particle passes are cut into (many more than threads).
+PARALLEL_CHUNKS = 64
+
 # Status codes returned by the integrator kernels.
 STATUS_DONE = 0
 STATUS_REBUILD = 1

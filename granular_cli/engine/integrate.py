@@ -27,7 +27,7 @@ at the end of the pass in which it appeared.
 import numba
 import numpy as np
 
-from ._config import (JIT, JIT_PARALLEL, STATUS_CONVERGED, STATUS_DONE, STATUS_MAX_ITER,
+from ._config import (JIT, JIT_PARALLEL, PARALLEL_CHUNKS, STATUS_CONVERGED, STATUS_DONE, STATUS_MAX_ITER,
                       STATUS_NONFINITE, STATUS_REBUILD, STATUS_STALLED, njit)
 from .forces import _forces_parallel, _forces_serial, _pair_forces_parallel
 from .neighbors import _max_nonaffine_displacement
@@ -121,9 +121,10 @@ def _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x, lam_y, dt,
 
 @njit(**JIT_PARALLEL)
 def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, dt, damping,
-                    closing, drift, frictional, pair_f, inc_start, inc_entries, chunk_out):
-    """The parallel twin of ``_gather`` followed by ``_advance_serial``, per particle in one
-    pass; ``chunk_out [c, 2]`` receives each chunk's (finite sum, largest squared displacement)."""
+                    gather, closing, drift, frictional, pair_f, inc_start, inc_entries, chunk_out):
+    """``_gather`` (if ``gather``, else the forces are current) and ``_advance_serial`` in one
+    parallel pass; ``chunk_out [c, 2]`` receives each chunk's (finite sum, largest squared
+    displacement)."""
     n = x.shape[0]
     h = 0.5 * dt
     nchunk = chunk_out.shape[0]
@@ -131,23 +132,30 @@ def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam
         finite = 0.0
         d2max = 0.0
         for k in range(c * n // nchunk, (c + 1) * n // nchunk):
-            fx = 0.0
-            fy = 0.0
-            tq = 0.0
-            ak = radii[k]
-            for u in range(np.uint64(inc_start[k]), np.uint64(inc_start[k + 1])):
-                e = np.uint64(inc_entries[u])
-                p = e >> np.uint64(1)
-                if e & np.uint64(1):
-                    fx -= pair_f[p, 0]
-                    fy -= pair_f[p, 1]
-                else:
-                    fx += pair_f[p, 0]
-                    fy += pair_f[p, 1]
-                tq += ak * pair_f[p, 2]
-            force[k, 0] = fx
-            force[k, 1] = fy
-            torque[k] = tq if frictional else 0.0
+            if gather:
+                fx = 0.0
+                fy = 0.0
+                tq = 0.0
+                ak = radii[k]
+                for u in range(np.uint64(inc_start[k]), np.uint64(inc_start[k + 1])):
+                    e = np.uint64(inc_entries[u])
+                    p = e >> np.uint64(1)
+                    if e & np.uint64(1):
+                        fx -= pair_f[p, 0]
+                        fy -= pair_f[p, 1]
+                    else:
+                        fx += pair_f[p, 0]
+                        fy += pair_f[p, 1]
+                    tq += ak * pair_f[p, 2]
+                if not frictional:
+                    tq = 0.0
+                force[k, 0] = fx
+                force[k, 1] = fy
+                torque[k] = tq
+            else:
+                fx = force[k, 0]
+                fy = force[k, 1]
+                tq = torque[k]
             m = mass[k]
             ax = fx / m
             ay = fy / m
@@ -188,24 +196,182 @@ def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inerti
             row_start, nbr, shift, spring, disp, dtheta, x0, box0, reach, skin, law, frictional,
             damped, parallel, inc_start, inc_entries, pair_f, flags):
     """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done)."""
-    n = x.shape[0]
     done = 0
     kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
     lam_x = box[0] / box0[0]
     lam_y = box[1] / box0[1]
     affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
-    # parallel work arrays: per-chunk reductions; per-row statistics are not needed here
-    chunk_out = np.zeros((max(4 * numba.get_num_threads(), 1), 2))
-    no_stats = np.empty(0, np.int64)
+    # chunks of the parallel pass (a constant: numba.get_num_threads() would make this uncacheable)
+    chunk_out = np.zeros((PARALLEL_CHUNKS if parallel else 1, 2))
+    no_counts = np.empty(0, np.int64)
     no_fn = np.empty(0)
+    first = True
     while True:
-        # the closing half kick that ends the run is done alone, without the next drift
         closing = flags[0] == 1
         drift = (done + 1 < nsteps) if closing else (done < nsteps)
+        evaluated = flags[1] == 0
+        if evaluated:
+            # the first evaluation consumes the slips pending from before this call; later ones
+            # follow a drift by dt v
+            du, dth, c = (disp, dtheta, 1.0) if first else (v, w, dt)
+            if parallel:
+                _pair_forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du,
+                                      dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
+                                      pair_f, no_counts, no_fn)
+            else:
+                _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth,
+                               c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)
+            if first:
+                disp[:, :] = 0.0
+                if frictional:
+                    dtheta[:] = 0.0
+            flags[1] = 1
+        first = False
+        finite = 0.0
+        d2max = 0.0
+        if parallel:
+            if evaluated or closing or drift:
+                _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, dt,
+                                background_damping, evaluated, closing, drift, frictional, pair_f,
+                                inc_start, inc_entries, chunk_out)
+                for k in range(chunk_out.shape[0]):
+                    finite += chunk_out[k, 0]
+                    d2max = max(d2max, chunk_out[k, 1])
+        elif closing or drift:
+            finite, d2max = _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x,
+                                            lam_y, dt, background_damping, closing, drift,
+                                            frictional)
+        if closing:
+            flags[0] = 0
+            done += 1
+            if not np.isfinite(finite):
+                return STATUS_NONFINITE, done
+        if not drift:
+            return STATUS_DONE, done
+        flags[0] = 1
+        flags[1] = 0
+        if 2.0 * np.sqrt(d2max) + affine >= skin:
+            # the next call evaluates the forces first: leave it the slips of this drift
+            for i in range(x.shape[0]):
+                disp[i, 0] = dt * v[i, 0]
+                disp[i, 1] = dt * v[i, 1]
+                if frictional:
+                    dtheta[i] = dt * w[i]
+            return STATUS_REBUILD, done
+
+
+@njit(**JIT)
+def _residual(force, torque, radii, frictional):
+    """Largest |F_i| and |T_i| / a_i."""
+    r2 = 0.0
+    for i in range(force.shape[0]):
+        f2 = force[i, 0] * force[i, 0] + force[i, 1] * force[i, 1]
+        if f2 > r2:
+            r2 = f2
+        if frictional:
+            t = abs(torque[i]) / radii[i]
+            if t * t > r2:
+                r2 = t * t
+    return np.sqrt(r2)
+
+
+@njit(**JIT)
+def _fire_run(max_iter, ftol, ftol_abs, fire, params, x, v, w, force, torque, mass, inertia,
+              radii, box, row_start, nbr, shift, spring, disp, dtheta, x0, box0, reach, skin,
+              law, frictional, damped, parallel, inc_start, inc_entries, pair_f, flags, out):
+    """FIRE 2.0 until ``residual <= max(ftol * <|f_n|>, ftol_abs)``.
+
+    ``fire = [dt, alpha, n_pos, n_neg, iterations]`` carries the minimiser's state between calls;
+    ``params = [dt_max, dt_min, f_inc, f_dec, alpha0, f_alpha, n_delay, n_neg_max]``.
+    ``out = [residual, mean |f_n|, contacts]`` on return. Returns the status code.
+    """
+    n = x.shape[0]
+    dt_max, dt_min, f_inc, f_dec = params[0], params[1], params[2], params[3]
+    alpha0, f_alpha, n_delay, n_neg_max = params[4], params[5], params[6], params[7]
+    lam_x = box[0] / box0[0]
+    lam_y = box[1] / box0[1]
+    affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
+    while True:
         if flags[1] == 0:
-            if flags[0] == 1 and False:
-                pass
-        if flags[1] == 0 and not pending_done(flags):
-            pass
-        break
-    return STATUS_DONE, done
+            nc, fn_sum = _eval_pending(x, v, w, radii, mass, box, row_start, nbr, shift, spring,
+                                       disp, dtheta, law, frictional, damped, force, torque,
+                                       parallel, inc_start, inc_entries, pair_f)
+            flags[1] = 1
+            out[1] = fn_sum / nc if nc > 0 else 0.0
+            out[2] = nc
+        res = _residual(force, torque, radii, frictional)
+        out[0] = res
+        if not np.isfinite(res):
+            return STATUS_NONFINITE
+        if res <= max(ftol * out[1], ftol_abs):
+            return STATUS_CONVERGED
+        if fire[4] >= max_iter:
+            return STATUS_MAX_ITER
+        dt, alpha = fire[0], fire[1]
+        power = 0.0
+        for i in range(n):
+            power += force[i, 0] * v[i, 0] + force[i, 1] * v[i, 1]
+            if frictional:
+                power += torque[i] * w[i]
+        if power > 0.0:
+            fire[2] += 1
+            fire[3] = 0
+            if fire[2] > n_delay:
+                dt = min(dt * f_inc, dt_max)
+                alpha *= f_alpha
+        else:
+            fire[2] = 0
+            fire[3] += 1
+            if fire[3] > n_neg_max:
+                return STATUS_STALLED
+            if fire[4] >= n_delay:  # the initial delay of FIRE 2.0
+                if dt * f_dec >= dt_min:
+                    dt *= f_dec
+                alpha = alpha0
+            for i in range(n):
+                disp[i, 0] -= 0.5 * dt * v[i, 0]
+                disp[i, 1] -= 0.5 * dt * v[i, 1]
+                x[i, 0] -= 0.5 * dt * v[i, 0]
+                x[i, 1] -= 0.5 * dt * v[i, 1]
+                v[i, 0] = 0.0
+                v[i, 1] = 0.0
+                if frictional:
+                    dtheta[i] -= 0.5 * dt * w[i]
+                    w[i] = 0.0
+        # semi-implicit Euler kick, then the FIRE mixing on the generalised vectors
+        vnorm2 = 0.0
+        fnorm2 = 0.0
+        for i in range(n):
+            v[i, 0] += dt * force[i, 0] / mass[i]
+            v[i, 1] += dt * force[i, 1] / mass[i]
+            vnorm2 += v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]
+            fnorm2 += force[i, 0] * force[i, 0] + force[i, 1] * force[i, 1]
+            if frictional:
+                w[i] += dt * torque[i] / inertia[i]
+                vnorm2 += (radii[i] * w[i]) ** 2
+                fnorm2 += (torque[i] / radii[i]) ** 2
+        if power > 0.0 and fnorm2 > 0.0:
+            scale = alpha * np.sqrt(vnorm2 / fnorm2)
+            for i in range(n):
+                v[i, 0] = (1.0 - alpha) * v[i, 0] + scale * force[i, 0]
+                v[i, 1] = (1.0 - alpha) * v[i, 1] + scale * force[i, 1]
+                if frictional:
+                    w[i] = (1.0 - alpha) * w[i] + scale * torque[i] / (radii[i] * radii[i])
+        d2max = 0.0  # the displacement criterion of _stale, taken during the drift
+        for i in range(n):
+            disp[i, 0] += dt * v[i, 0]
+            disp[i, 1] += dt * v[i, 1]
+            x[i, 0] += dt * v[i, 0]
+            x[i, 1] += dt * v[i, 1]
+            if frictional:
+                dtheta[i] += dt * w[i]
+            ex = x[i, 0] - lam_x * x0[i, 0]
+            ey = x[i, 1] - lam_y * x0[i, 1]
+            d2 = ex * ex + ey * ey
+            if d2 > d2max:
+                d2max = d2
+        fire[0], fire[1] = dt, alpha
+        fire[4] += 1
+        flags[1] = 0
+        if 2.0 * np.sqrt(d2max) + affine >= skin:
+            return STATUS_REBUILD

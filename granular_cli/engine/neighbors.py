@@ -25,37 +25,30 @@ def _pair_in_range(x, radii, i, j, sx, sy, lx, ly, skin):
 
 
 @njit(**JIT)
-def _sort_row(nbr, shift, start, end):
-    """Insertion sort of one row by (j, sx, sy); rows are short."""
-    for a in range(start + 1, end):
-        j, sx, sy = nbr[a], shift[a, 0], shift[a, 1]
-        b = a - 1
-        while b >= start and (
-            nbr[b] > j
-            or (nbr[b] == j and (shift[b, 0] > sx or (shift[b, 0] == sx and shift[b, 1] > sy)))
-        ):
-            nbr[b + 1] = nbr[b]
-            shift[b + 1, 0] = shift[b, 0]
-            shift[b + 1, 1] = shift[b, 1]
-            b -= 1
-        nbr[b + 1] = j
-        shift[b + 1, 0] = sx
-        shift[b + 1, 1] = sy
-
-
-@njit(**JIT)
 def _build_cells(x, radii, box, skin, ncx, ncy):
-    """Cell-list build; requires at least 3 cells of width >= 2 a_max + skin along each axis."""
+    """Cell-list build; requires at least 3 cells of width >= 2 a_max + skin along each axis.
+
+    The image shift of a candidate comes from the cells, without a division: with
+    ``x = xw + k L`` (``xw`` wrapped into the box, ``k`` the image index), a partner found in a
+    neighbour cell that wraps by ``o`` boxes has ``shift = k_i - k_j + o``. One pass, rows sorted
+    in place; the output arrays grow as needed.
+    """
     n = x.shape[0]
     lx, ly = box[0], box[1]
     wx, wy = lx / ncx, ly / ncy
     cell = np.empty(n, np.int64)
+    kx = np.empty(n, np.int64)
+    ky = np.empty(n, np.int64)
     for i in range(n):
-        xw = x[i, 0] - lx * np.floor(x[i, 0] / lx)
-        yw = x[i, 1] - ly * np.floor(x[i, 1] / ly)
-        cx = min(int(xw / wx), ncx - 1)
-        cy = min(int(yw / wy), ncy - 1)
+        fx = np.floor(x[i, 0] / lx)
+        fy = np.floor(x[i, 1] / ly)
+        xw = x[i, 0] - lx * fx
+        yw = x[i, 1] - ly * fy
+        cx = min(max(int(xw / wx), 0), ncx - 1)
+        cy = min(max(int(yw / wy), 0), ncy - 1)
         cell[i] = cx * ncy + cy
+        kx[i] = int(fx)
+        ky[i] = int(fy)
     ncell = ncx * ncy
     cell_start = np.zeros(ncell + 1, np.int64)
     for i in range(n):
@@ -63,46 +56,84 @@ def _build_cells(x, radii, box, skin, ncx, ncy):
     for c in range(ncell):
         cell_start[c + 1] += cell_start[c]
     fill = cell_start[:-1].copy()
+    # the particles in cell order, with what the pair loop reads of them, for contiguous access
     members = np.empty(n, np.int64)
+    cx_ = np.empty(n)
+    cy_ = np.empty(n)
+    ca = np.empty(n)
+    ckx = np.empty(n, np.int64)
+    cky = np.empty(n, np.int64)
     for i in range(n):
-        members[fill[cell[i]]] = i
+        q = fill[cell[i]]
+        members[q] = i
+        cx_[q] = x[i, 0]
+        cy_[q] = x[i, 1]
+        ca[q] = radii[i]
+        ckx[q] = kx[i]
+        cky[q] = ky[i]
         fill[cell[i]] += 1
 
-    row_start = np.zeros(n + 1, np.int64)
-    for sweep in range(2):  # first pass counts, second pass fills
-        if sweep == 1:
-            for i in range(n):
-                row_start[i + 1] += row_start[i]
-            m = row_start[n]
-            nbr = np.empty(m, np.uint32)
-            shift = np.empty((m, 2), np.int32)
-            pos = row_start[:-1].copy()
-        else:
-            nbr = np.empty(0, np.uint32)
-            shift = np.empty((0, 2), np.int32)
-            pos = np.empty(0, np.int64)
-        for i in range(n):
-            ci, cj = cell[i] // ncy, cell[i] % ncy
-            for dcx in range(-1, 2):
-                for dcy in range(-1, 2):
-                    c = ((ci + dcx) % ncx) * ncy + (cj + dcy) % ncy
-                    for q in range(cell_start[c], cell_start[c + 1]):
-                        j = members[q]
-                        if j <= i:
-                            continue
-                        sx = -np.rint((x[j, 0] - x[i, 0]) / lx)
-                        sy = -np.rint((x[j, 1] - x[i, 1]) / ly)
-                        if _pair_in_range(x, radii, i, j, sx, sy, lx, ly, skin):
-                            if sweep == 0:
-                                row_start[i + 1] += 1
-                            else:
-                                nbr[pos[i]] = j
-                                shift[pos[i], 0] = np.int32(sx)
-                                shift[pos[i], 1] = np.int32(sy)
-                                pos[i] += 1
+    cap = 4 * n + 16
+    nbr = np.empty(cap, np.uint32)
+    shift = np.empty((cap, 2), np.int32)
+    row_start = np.empty(n + 1, np.int64)
+    m = 0
     for i in range(n):
-        _sort_row(nbr, shift, row_start[i], row_start[i + 1])
-    return row_start, nbr, shift
+        row_start[i] = m
+        xi, yi, ai = x[i, 0], x[i, 1], radii[i]
+        ci, cj = cell[i] // ncy, cell[i] % ncy
+        for dcx in range(-1, 2):
+            gx = ci + dcx
+            ox = 0
+            if gx < 0:
+                gx += ncx
+                ox = -1
+            elif gx >= ncx:
+                gx -= ncx
+                ox = 1
+            for dcy in range(-1, 2):
+                gy = cj + dcy
+                oy = 0
+                if gy < 0:
+                    gy += ncy
+                    oy = -1
+                elif gy >= ncy:
+                    gy -= ncy
+                    oy = 1
+                c = gx * ncy + gy
+                for q in range(cell_start[c], cell_start[c + 1]):
+                    j = members[q]
+                    sx = kx[i] - ckx[q] + ox
+                    sy = ky[i] - cky[q] + oy
+                    dx = cx_[q] + sx * lx - xi
+                    dy = cy_[q] + sy * ly - yi
+                    rc = ai + ca[q] + skin
+                    # one branch, not two hard-to-predict ones (half the candidates have j < i)
+                    if (j > i) & (dx * dx + dy * dy < rc * rc):
+                        if m == cap:
+                            cap = 2 * cap
+                            nbr2 = np.empty(cap, np.uint32)
+                            shift2 = np.empty((cap, 2), np.int32)
+                            nbr2[:m] = nbr[:m]
+                            shift2[:m] = shift[:m]
+                            nbr, shift = nbr2, shift2
+                        # insertion into the sorted row: by (j, sx, sy)
+                        b = m - 1
+                        while b >= row_start[i] and (
+                            nbr[b] > j
+                            or (nbr[b] == j and (shift[b, 0] > sx
+                                                 or (shift[b, 0] == sx and shift[b, 1] > sy)))
+                        ):
+                            nbr[b + 1] = nbr[b]
+                            shift[b + 1, 0] = shift[b, 0]
+                            shift[b + 1, 1] = shift[b, 1]
+                            b -= 1
+                        nbr[b + 1] = j
+                        shift[b + 1, 0] = sx
+                        shift[b + 1, 1] = sy
+                        m += 1
+    row_start[n] = m
+    return row_start, nbr[:m].copy(), shift[:m].copy()
 
 
 @njit(**JIT)

@@ -1,7 +1,7 @@
 """Method 3: the exact linear response of the contact network (contacts fixed, non-affine relaxation).
 
-    C = C_affine + C_nonaffine,   C_nonaffine = (1/V) Y K^+ Xi   (= -(1/V) Xi^T K^+ Xi when K is
-    symmetric, i.e. without friction or without the prestress terms)
+    C = C_affine + C_nonaffine,   C_nonaffine = (1/V) Y K^+ Xi   (= -(1/V) Xi^T K^+ Xi in
+    equilibrium when K is symmetric, i.e. without friction or without the prestress terms)
 
 Degrees of freedom: per particle ``q = (u_x, u_y, w)`` with ``w = a dtheta`` (frictional laws; a
 length, so that every entry of ``K`` is a spring constant) or ``(u_x, u_y)`` (frictionless). The
@@ -45,14 +45,15 @@ Zero modes, and how ``K^+`` is taken:
   sum to zero identically). Frictionless laws have no rotations (zero modes, counted as such).
 * Degrees of freedom without stiffness (a rotation whose contacts all slide with
   ``sliding="free"``) are removed.
-* The constrained system is factorised with SuperLU (``scipy.sparse.linalg.splu``). If that fails
+* The constrained system is factorised with SuperLU (``scipy.sparse.linalg.splu``, minimum-degree
+  ordering of ``K + K^T``, symmetric mode: ``K``'s pattern is symmetric). If that fails
   (singular: a floppy mechanism is left) or its residual is above ``RESIDUAL_TOL``, the system is
   solved by LSMR, whose solution from zero is the least-squares minimum-norm one, i.e. ``K^+ Xi``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -103,7 +104,6 @@ class HessianResult:
     sliding_contacts: int
     solver: str
     residual: float
-    info: dict = field(default_factory=dict)
 
     @property
     def C_nonaffine(self) -> np.ndarray:
@@ -146,6 +146,10 @@ class _Linearised:
     kt: np.ndarray
     fn: np.ndarray
     kn: float
+
+    def subset(self, mask: np.ndarray) -> "_Linearised":
+        return _Linearised(self.i[mask], self.j[mask], self.l[mask], self.L[mask], self.t[mask],
+                           self.f[mask], self.B[mask], self.kt[mask], self.fn[mask], self.kn)
 
 
 def _linearise(c: Contacts, sim: Simulation, prestress: bool, sliding: str) -> _Linearised:
@@ -243,7 +247,10 @@ def _solve(K: sp.csr_matrix, rhs: np.ndarray) -> tuple[np.ndarray, str, float]:
     q = None
     try:
         with np.errstate(all="ignore"):
-            q = spla.splu(K.tocsc()).solve(rhs)
+            # K's pattern is symmetric: a minimum-degree ordering of K + K^T with diagonal
+            # pivots fills in half as much as COLAMD (N = 3000: 0.06 s instead of 0.2 s)
+            lu = spla.splu(K.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+            q = lu.solve(rhs)
         residual = float(np.linalg.norm(K @ q - rhs)) / norm
         if np.all(np.isfinite(q)) and residual <= RESIDUAL_TOL:
             return q, "splu", residual
@@ -287,19 +294,16 @@ def hessian_stiffness(sim: Simulation, contacts: Contacts | None = None, prestre
     # -- the network without rattlers ------------------------------------------------------
     rattler = rattlers(n, c, 2 if frictional else 3)
     keep = ~(rattler[c.i] | rattler[c.j])
-    net = _Linearised(*(getattr(lin, k)[keep] for k in ("i", "j", "l", "L", "t", "f", "B", "kt", "fn")),
-                      lin.kn)
-    not_net = _Linearised(*(getattr(lin, k)[~keep] for k in ("i", "j", "l", "L", "t", "f", "B", "kt", "fn")),
-                          lin.kn)
+    net = lin.subset(keep)
     # the rattlers' contacts carry no extra force once the rattlers have relaxed
-    C_nonaffine = -_born(not_net, V)
+    C_nonaffine = -_born(lin.subset(~keep), V)
     zero_modes = int(np.sum(rattler)) * d + (0 if frictional else n)
     q_full = np.zeros((n * d, len(STRAIN_COMPONENTS)))
     solver, residual, ncomp = "none", 0.0, 0
     if len(net.i):
         K, Xi = _assemble(net, frictional, n * d)
         graph = sp.csr_matrix((np.ones(len(net.i)), (net.i, net.j)), shape=(n, n))
-        ncomp_all, label = connected_components(graph, directed=False)
+        _, label = connected_components(graph, directed=False)
         free = np.zeros(n * d, bool)
         for k in range(d):
             free[k::d] = ~rattler
@@ -316,9 +320,9 @@ def hessian_stiffness(sim: Simulation, contacts: Contacts | None = None, prestre
         free &= ~stiffless
         zero_modes += 2 * ncomp + int(np.sum(stiffless))
         idx = np.flatnonzero(free)
-        K_red = K[idx][:, idx]
-        q, solver, residual = _solve(K_red, Xi[idx])
-        q_full[idx] = q
+        if len(idx):
+            K_red = K[idx][:, idx]
+            q_full[idx], solver, residual = _solve(K_red, Xi[idx])
 
         # stress response Y q of the network's contacts
         u = q_full.reshape(n, d, -1)
@@ -334,7 +338,8 @@ def hessian_stiffness(sim: Simulation, contacts: Contacts | None = None, prestre
             C_nonaffine[:, :, k, m] += dS[:, :, col] / V
     q_out = q_full.reshape(n, d, -1)
     sliding_contacts = int(np.sum(c.sliding))
-    prestress_fraction = float(np.sum(net.fn / net.L) / (law.kn * len(net.fn))) if len(net.fn) else 0.0
+    prestress_fraction = (float(np.sum(net.fn / net.L)) / (law.kn * len(net.fn))
+                          if len(net.fn) else 0.0)
     return HessianResult(
         C=C_affine + C_nonaffine, C_affine=C_affine, C_prestress=C_prestress,
         displacements=np.moveaxis(q_out[:, :2, :], 2, 0),

@@ -1,0 +1,142 @@
+"""``granmod sweep``: run a sweep's members as Dask tasks, or only collect their results."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..errors import InputError
+from ..sweep import SweepReporter
+from .app import app, console, err_console, handle_errors, is_tty
+
+
+def _result_line(result: dict) -> str:
+    name, seconds = result["member"], result.get("seconds", math.nan)
+    if result["status"] != "ok":
+        return f"{name}: failed: {result['error']}"
+    if result.get("stages_run", 0) == 0 and result.get("stages_skipped", 0):
+        return f"{name}: up to date"
+    resumed = " (resumed)" if result.get("stages_resumed") else ""
+    return f"{name}: ok in {seconds:.1f} s{resumed}"
+
+
+class LineSweepReporter(SweepReporter):
+    """Plain lines (not a TTY): one per finished member, with the counts."""
+
+    def __init__(self, echo=print):
+        self.echo, self.total = echo, 0
+        self.done = self.failed = 0
+
+    def invalid(self, member):
+        for line in member.errors:
+            err_console.print(f"invalid member {member.name}: {line}", markup=False)
+        err_console.print(f"invalid member {member.name}: skipped", markup=False)
+
+    def start(self, total, where, dashboard):
+        self.total = total
+        self.echo(f"sweep: {total} members on a {where}")
+        if dashboard:
+            self.echo(f"dashboard: {dashboard}")
+
+    def update(self, done, running, failed):
+        self.done, self.failed = done, failed
+
+    def member_done(self, result):
+        self.done += 1
+        self.echo(f"[{self.done}/{self.total}] {_result_line(result)}")
+
+    def message(self, text):
+        self.echo(text)
+
+
+class RichSweepReporter(LineSweepReporter):
+    """A rich bar of members done, with the running and failed counts."""
+
+    def __init__(self):
+        super().__init__(echo=lambda text: console.print(text, markup=False, highlight=False))
+        self.bar = Progress(TextColumn("members"), BarColumn(), MofNCompleteColumn(),
+                            TextColumn("running {task.fields[running]}  failed {task.fields[failed]}"),
+                            TimeElapsedColumn(), console=console, transient=False)
+        self.task = None
+
+    def start(self, total, where, dashboard):
+        super().start(total, where, dashboard)
+        self.task = self.bar.add_task("members", total=total, running=0, failed=0)
+        self.bar.start()
+
+    def update(self, done, running, failed):
+        if self.task is not None:
+            self.bar.update(self.task, completed=done, running=running, failed=failed)
+
+    def member_done(self, result):
+        self.done += 1
+        self.bar.console.print(_result_line(result), markup=False, highlight=False)
+
+    def close(self):
+        self.bar.stop()
+
+
+class QuietSweepReporter(SweepReporter):
+    """No progress; invalid members still go to stderr."""
+
+    invalid = LineSweepReporter.invalid
+
+
+def _print_collected(collected, quiet: bool):
+    for note in collected.notes:
+        err_console.print(f"note: {note}", markup=False)
+    if not quiet:
+        console.print(f"collected {collected.members} members at {collected.points} parameter points "
+                      f"-> {collected.h5}, {collected.csv}", markup=False, highlight=False)
+
+
+@app.command()
+@handle_errors
+def sweep(
+    sweep_file: Annotated[Path, typer.Argument(help="sweep TOML file")],
+    workers: Annotated[Optional[int], typer.Option(
+        "--workers", min=1, help="worker processes of the local cluster (default: one per core)")] = None,
+    scheduler: Annotated[Optional[str], typer.Option(
+        "--scheduler", help="submit to this Dask scheduler (tcp://host:8786) instead")] = None,
+    collect_only: Annotated[bool, typer.Option(
+        "--collect", help="only gather the members' results into collected.h5 and .csv")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress output")] = False,
+):
+    """Run a sweep: every member (point x seed) as a Dask task, then collect mean and sem over seeds."""
+    from ..sweep import collect, load_sweep, run_sweep
+
+    if workers is not None and scheduler is not None:
+        raise InputError("--workers sets the size of the local cluster; with --scheduler the "
+                         "cluster's own workers run the members")
+    sw = load_sweep(sweep_file)
+    if collect_only:
+        if not sw.valid:
+            raise InputError(f"{sweep_file}: no valid member to collect")
+        collected = collect(sw)
+        if collected.members == 0:
+            raise InputError(f"{sweep_file}: nothing to collect: no member has an up-to-date "
+                             f"checkpoint in {sw.output} (run granmod sweep {sweep_file} first)")
+        _print_collected(collected, quiet)
+        return
+    reporter = (QuietSweepReporter() if quiet else
+                RichSweepReporter() if is_tty() else LineSweepReporter())
+    try:
+        outcome = run_sweep(sw, workers=workers, scheduler=scheduler, reporter=reporter)
+    finally:
+        reporter.close()
+    if outcome.collected is not None:
+        _print_collected(outcome.collected, quiet)
+    ok = len(outcome.results) - len(outcome.failed)
+    summary = (f"sweep: {ok} ok, {len(outcome.failed)} failed, {len(outcome.invalid)} invalid "
+               f"of {len(sw.members)} members")
+    for result in outcome.failed:
+        err_console.print(f"failed member {result['member']}: {result['error']}", markup=False)
+    if outcome.failed or outcome.invalid:
+        err_console.print(summary, markup=False)
+        raise typer.Exit(1)
+    if not quiet:
+        console.print(summary, markup=False, highlight=False)
