@@ -158,12 +158,18 @@ class Experiment:
         hash. Run settings (output, threads, checkpoint intervals) do not change results."""
         common = json.dumps({"system": self.model.system.model_dump(),
                              "contact": self.model.contact.model_dump()}, sort_keys=True)
-        hashes, upstream = [], ""
-        for stage in self.model.stages:
+        hashes: list[str] = []
+        for k, stage in enumerate(self.model.stages):
+            src = self.source_index(k)
+            upstream = hashes[src] if src is not None else ""
             blob = upstream + common + json.dumps(stage.model_dump(), sort_keys=True)
-            upstream = hashlib.sha256(blob.encode()).hexdigest()
-            hashes.append(upstream)
+            hashes.append(hashlib.sha256(blob.encode()).hexdigest())
         return hashes
+
+    def source_index(self, k: int) -> int | None:
+        """The stage whose end state stage k starts from (None for the first stage)."""
+        src = self.model.stages[k].source
+        return src if src is not None else (k - 1 if k > 0 else None)
 
 
 def parse_experiment(text: str, path: str = "<string>") -> Experiment:
@@ -181,13 +187,14 @@ def validate_experiment(data: dict[str, Any], text: str, path: str) -> Experimen
         raise ConfigError(_format_errors(path, exc)) from None
     problems = []
     stages = available_stages()
-    have_state = False
     for k, params in enumerate(model.stages):
         stage = stages[params.type]
-        if stage.needs_state and not have_state:
+        if params.source is not None and params.source >= k:
+            problems.append(f"{path}: stages[{k}].source: {params.source} is not an earlier stage "
+                            f"(it must be less than {k})")
+        elif stage.needs_state and k == 0:
             problems.append(f"{path}: stages[{k}]: stage '{params.type}' needs a state first "
                             f"(put a 'generate' stage before it)")
-        have_state = True
     if problems:
         raise ConfigError(problems)
     return Experiment(model, text, path)

@@ -285,7 +285,9 @@ def _header(p: _Parser, header):
         elif len(values) >= 1 and keyword:
             continue  # other counts (atom types, bond types, extra ...): nothing granmod uses
         else:
-            p.fail(f"unrecognised header line {' '.join(words)!r} (expected e.g. 'N atoms' or "
+            text = " ".join(words)
+            text = text if len(text) <= 60 else text[:57] + "..."
+            p.fail(f"unrecognised header line {text!r} (expected e.g. 'N atoms' or "
                    f"'lo hi xlo xhi'; is a section keyword misspelt?)", number)
     if n is None:
         p.fail("no 'N atoms' line in the header")
@@ -317,26 +319,36 @@ def _table(p: _Parser, rows, columns: tuple[int, ...], name: str, layout: str, n
     return width
 
 
+def _column(p: _Parser, rows, col: int, what: str, integer: bool = False) -> np.ndarray:
+    """Column ``col`` of the rows as an array; the first bad value fails with its line."""
+    words = [w[col] for _, w in rows]
+    try:
+        out = np.array(words, dtype=np.int64 if integer else float)
+        if integer or np.all(np.isfinite(out)):
+            return out
+    except (ValueError, OverflowError):
+        pass
+    for number, w in rows:  # slow path: find the culprit
+        p.number(w[col], number, what, integer)
+    return out  # not reached: the loop fails first
+
+
 def _ids(p: _Parser, rows, name: str) -> np.ndarray:
-    ids = np.array([p.number(w[0], k, f"{name} atom id", integer=True) for k, w in rows],
-                   dtype=np.int64)
+    ids = _column(p, rows, 0, f"{name} atom id", integer=True)
     if len(ids) and ids.min() < 1:
         k = rows[int(np.argmin(ids))][0]
         p.fail(f"{name} atom id {ids.min()} is not positive", k)
     uniq, counts = np.unique(ids, return_counts=True)
     if np.any(counts > 1):
         dup = int(uniq[np.argmax(counts > 1)])
-        k = [num for num, w in rows if int(w[0]) == dup][1]
+        k = [num for (num, _), i in zip(rows, ids) if i == dup][1]
         p.fail(f"{name} atom id {dup} appears more than once", k)
     return ids
 
 
 def _floats(p: _Parser, rows, cols: range, labels: list[str], name: str) -> np.ndarray:
-    out = np.empty((len(rows), len(cols)))
-    for r, (number, words) in enumerate(rows):
-        for c, col in enumerate(cols):
-            out[r, c] = p.number(words[col], number, f"{name} {labels[c]}")
-    return out
+    return np.stack([_column(p, rows, col, f"{name} {label}") for col, label in zip(cols, labels)],
+                    axis=1)
 
 
 def read_lammps_data(path, density: float | None = None) -> LammpsData:
@@ -366,15 +378,16 @@ def read_lammps_data(path, density: float | None = None) -> LammpsData:
         p.fail(f"{n} atoms: granmod needs at least 2")
     width = _table(p, rows, (7, 10), "Atoms", ATOMS_COLUMNS, n)
     ids = _ids(p, rows, "Atoms")
-    types = np.array([p.number(w[1], k, "atom type", integer=True) for k, w in rows])
+    types = _column(p, rows, 1, "atom type", integer=True)
     values = _floats(p, rows, range(2, 7), ["diameter", "density", "x", "y", "z"], "Atoms")
     images = np.zeros((n, 2), np.int64)
     if width == 10:
-        images = np.array([[p.number(w[c], k, "image flag", integer=True) for c in (7, 8)]
-                           for k, w in rows], dtype=np.int64)
-        for r, (k, w) in enumerate(rows):
-            if p.number(w[9], k, "image flag iz", integer=True) != 0:
-                p.fail(f"atom {ids[r]} has image flag iz = {w[9]}, expected 0 in 2D", k)
+        images = np.stack([_column(p, rows, c, "image flag", integer=True) for c in (7, 8)],
+                          axis=1)
+        iz = _column(p, rows, 9, "image flag", integer=True)
+        if np.any(iz != 0):
+            r = int(np.argmax(iz != 0))
+            p.fail(f"atom {ids[r]} has image flag iz = {iz[r]}, expected 0 in 2D", rows[r][0])
     for c, label in ((0, "diameter"), (1, "density")):
         bad = np.nonzero(~(values[:, c] > 0))[0]
         if len(bad):

@@ -57,6 +57,7 @@ class StageContext:
     stage_name: str = ""
     output_dir: Path = Path(".")
     previous_paths: list[Path] = field(default_factory=list)  # final checkpoints of earlier stages
+    source_path: Path | None = None  # the checkpoint whose end state this stage starts from
     _last_save: float = field(default_factory=time.monotonic)
     _last_step: int = 0
 
@@ -147,14 +148,15 @@ def run_experiment(exp: Experiment, reporter: Reporter | None = None, force: boo
             reporter.stage_skip(k, params.type, final)
             state = None
         else:
-            if stage.needs_state and state is None:
-                state = load_checkpoint(paths[k - 1]).state
+            src = exp.source_index(k)
+            if stage.needs_state and (state is None or src != k - 1):
+                state = load_checkpoint(paths[src]).state
             resume = None
             if not force and _matches(partial, hashes[k], complete=False):
                 resume = load_checkpoint(partial)
                 reporter.stage_resume(k, params.type, int(resume.progress.get("step", 0)))
             ctx = StageContext(exp, k, hashes[k], partial, reporter, n_threads, resume, params.type,
-                               out_dir, paths[:k])
+                               out_dir, paths[:k], paths[src] if src is not None else None)
             reporter.stage_start(k, params.type, None)
             t0 = time.perf_counter()
             result = stage.run(state.copy() if state is not None else None, params, ctx)

@@ -14,7 +14,7 @@ from importlib.metadata import entry_points
 from typing import Any, Callable
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from .state import State
 
@@ -27,6 +27,8 @@ class StageParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     type: str
+    source: int | None = Field(None, ge=0, description="index of the stage whose end state this "
+                               "stage starts from (default: the stage before it)")
 
 
 @dataclass

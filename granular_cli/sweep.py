@@ -123,14 +123,14 @@ def _quote(key) -> str:
     return json.dumps(key) if isinstance(key, str) and not re.fullmatch(r"[A-Za-z0-9_-]+", key) else str(key)
 
 
-def _flatten(table: dict, prefix: str = "", leaf=lambda v: not isinstance(v, dict)) -> dict:
+def _flatten(table: dict, prefix: str = "") -> dict:
     """``{"contact": {"mu": x}}`` -> ``{"contact.mu": x}``: TOML's unquoted dotted keys and quoted
-    ones mean the same override."""
+    ones mean the same override (a table sets its keys one by one)."""
     out = {}
     for key, value in table.items():
         name = f"{prefix}{key}"
-        if isinstance(value, dict) and not leaf(value):
-            out.update(_flatten(value, f"{name}.", leaf))
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{name}."))
         else:
             out[name] = value
     return out
@@ -154,9 +154,8 @@ def _sweep_errors(path: str, exc: ValidationError) -> list[str]:
             msg = msg[len("Value error, "):]
         if err["type"] == "extra_forbidden":
             msg = "unknown key (a sweep file has base, seeds, grid, members, output)"
-        loc = err["loc"]
-        # a grid/members key error from a field validator names its key in the message
-        lines.append(f"{path}: {_sweep_loc(loc)}: {msg}")
+        # (a grid or members key error from a field validator names its key in the message)
+        lines.append(f"{path}: {_sweep_loc(err['loc'])}: {msg}")
     return lines
 
 
@@ -262,11 +261,15 @@ def format_value(value) -> str:
     """A parameter value as it appears in folder names."""
     if isinstance(value, bool):
         text = "true" if value else "false"
-    elif isinstance(value, (int, float, str)):
-        text = str(value)
+    elif isinstance(value, (list, tuple)):
+        text = ",".join(format_value(v) for v in value)
+    elif isinstance(value, dict):
+        text = ",".join(f"{k}-{format_value(v)}" for k, v in value.items())
     else:
-        text = json.dumps(value, separators=(",", ":"), sort_keys=True)
-    return re.sub(r"[^A-Za-z0-9._+-]", "_", text) or "_"
+        text = str(value)
+    # no "__" (it separates parameters) and nothing a file system or HDF5 path would mind
+    text = re.sub(r"[^A-Za-z0-9._+,-]+", "~", text)
+    return re.sub(r"_{2,}", "_", text) or "~"
 
 
 def _point_name(overrides: dict, labels: dict) -> str:
@@ -632,11 +635,10 @@ def run_sweep(sweep: Sweep, *, workers: int | None = None, scheduler: str | None
 
 def _run_members(client, where, members, reporter, task, poll_seconds) -> list[dict]:
     reporter.start(len(members), where, _dashboard(client))
-    futures = {}
+    pending = {}
     for m in members:
         key = f"granmod-sweep-{m.name}-{uuid.uuid4().hex[:8]}"
-        futures[client.submit(task, str(m.toml_path), key=key, pure=False, retries=2)] = m
-    pending = dict(futures)
+        pending[client.submit(task, str(m.toml_path), key=key, pure=False, retries=2)] = m
     results: list[dict] = []
     n_failed = 0
     last_poll, running = 0.0, 0
@@ -645,6 +647,9 @@ def _run_members(client, where, members, reporter, task, poll_seconds) -> list[d
             for fut in [f for f in pending if f.done()]:
                 member = pending.pop(fut)
                 result = _result(fut, member)
+                # forget the finished task: a worker that dies later must not make the scheduler
+                # recompute a result we already hold
+                fut.release()
                 n_failed += result["status"] != "ok"
                 results.append(result)
                 reporter.member_done(result)

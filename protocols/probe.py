@@ -30,8 +30,8 @@ class ProbeParams(StageParams):
 
 def run(state, params: ProbeParams, ctx) -> StageResult:
     points = []
-    if ctx.previous_paths:
-        prev = load_checkpoint(ctx.previous_paths[-1])
+    if ctx.source_path is not None:
+        prev = load_checkpoint(ctx.source_path)
         snaps = {key: snapshot_from_dict(d) for key, d in prev.analysis.get("snapshots", {}).items()}
         keys = sorted(snaps)
         if params.at and keys:

@@ -70,6 +70,20 @@ def test_run_writes_one_checkpoint_per_stage_and_reports_progress(cli, tmp_path)
     assert ck.series["eps_v"][-1] == pytest.approx(-0.004, abs=1e-12)
 
 
+def test_run_at_a_terminal_uses_progress_bars(cli, tmp_path, monkeypatch):
+    """The rich reporter (chosen when stdout is a TTY) runs a whole experiment too."""
+    import granular_cli.cli.cmd_run as cmd_run
+
+    monkeypatch.setattr(cmd_run, "is_tty", lambda: True)
+    exp = write_experiment(tmp_path / "exp.toml", tmp_path / "out")
+    result = cli("run", exp)
+    assert result.exit_code == 0, result.output
+    for k, name in enumerate(("generate", "compress", "shear")):
+        assert f"[{k}-{name}] -> {tmp_path / 'out' / FILES[k]}" in result.stdout
+    again = cli("run", exp)
+    assert again.exit_code == 0 and again.stdout.count("skipped") == 3
+
+
 def test_run_quiet_prints_nothing(cli, tmp_path):
     exp = write_experiment(tmp_path / "exp.toml", tmp_path / "out")
     result = cli("run", exp, "--quiet")

@@ -116,7 +116,8 @@ def test_experiment_with_the_plugin_validates_and_runs(cli, tmp_path, shift_plug
     assert "[1-shift] running" in result.stdout and "[1-shift] shifted by (0.5, -0.25)" in result.stdout
     before = load_checkpoint(tmp_path / "out" / "0-generate.h5")
     after = load_checkpoint(tmp_path / "out" / "1-shift.h5")
-    assert after.attrs["stage"] == "shift" and after.params == {"type": "shift", "dx": 0.5, "dy": -0.25}
+    assert after.attrs["stage"] == "shift"
+    assert (after.params["type"], after.params["dx"], after.params["dy"]) == ("shift", 0.5, -0.25)
     box = before.state.box
     expected = np.mod(before.state.positions + np.array([0.5, -0.25]) * box, box)
     assert np.array_equal(after.state.positions, expected)

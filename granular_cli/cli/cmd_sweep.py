@@ -57,7 +57,8 @@ class RichSweepReporter(LineSweepReporter):
     """A rich bar of members done, with the running and failed counts."""
 
     def __init__(self):
-        super().__init__(echo=lambda text: console.print(text, markup=False, highlight=False))
+        super().__init__(echo=lambda text: console.print(text, markup=False, highlight=False,
+                                                         soft_wrap=True))
         self.bar = Progress(TextColumn("members"), BarColumn(), MofNCompleteColumn(),
                             TextColumn("running {task.fields[running]}  failed {task.fields[failed]}"),
                             TimeElapsedColumn(), console=console, transient=False)
@@ -91,7 +92,8 @@ def _print_collected(collected, quiet: bool):
         err_console.print(f"note: {note}", markup=False)
     if not quiet:
         console.print(f"collected {collected.members} members at {collected.points} parameter points "
-                      f"-> {collected.h5}, {collected.csv}", markup=False, highlight=False)
+                      f"-> {collected.h5}, {collected.csv}", markup=False, highlight=False,
+                      soft_wrap=True)
 
 
 @app.command()
@@ -139,4 +141,4 @@ def sweep(
         err_console.print(summary, markup=False)
         raise typer.Exit(1)
     if not quiet:
-        console.print(summary, markup=False, highlight=False)
+        console.print(summary, markup=False, highlight=False, soft_wrap=True)

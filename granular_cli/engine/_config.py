@@ -4,7 +4,9 @@ import numba
 
 # cache=True: compiled kernels are stored next to the sources, so later processes skip compilation.
 # fastmath stays off: reproducible IEEE arithmetic matters more to us than a few percent.
-JIT = dict(cache=True, nogil=True, boundscheck=False)
+# error_model="numpy": a float division by zero gives inf or nan (caught as non-finite) instead
+# of a check and a branch at every division in the pair loop.
+JIT = dict(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 JIT_PARALLEL = dict(JIT, parallel=True)
 
 # Number of chunks the parallel per-particle passes are cut into (many more than threads).

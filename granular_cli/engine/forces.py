@@ -49,12 +49,26 @@ def _pair_force(dx, dy, r2, rs, m_eff, dvx, dvy, rwi, rwj, dux, duy, rthi, rthj,
 
 
 @njit(**JIT)
-def _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
+def _pair_meff(mass, row_start, nbr):
+    """Reduced mass ``m_i m_j / (m_i + m_j)`` of every list entry, once per list."""
+    meff = np.empty(nbr.shape[0])
+    for i in range(row_start.shape[0] - 1):
+        mi = mass[i]
+        for p in range(np.uint64(row_start[i]), np.uint64(row_start[i + 1])):
+            mj = mass[nbr[p]]
+            meff[p] = mi * mj / (mi + mj)
+    return meff
+
+
+@njit(**JIT)
+def _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
                    kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque):
     """Forces ``[n, 2]`` and torques ``[n]`` (overwritten); springs advance by ``c du``, ``c dth``.
 
-    Returns (number of touching pairs, sum of |f_n|); the sum is taken row by row, then over
-    rows, in the same order as the parallel kernel.
+    ``meff [m]`` holds the reduced masses of the list entries (``_pair_meff``; read only when
+    ``damped``). Returns (number of touching pairs, sum of |f_n|); the sum is taken row by row,
+    then over rows, in the same order as the parallel kernel. Particle ``i``'s own sums are kept
+    in registers along its row: the same additions, in the same order, as scattering each pair.
     """
     n = x.shape[0]
     lx, ly = box[0], box[1]
@@ -65,48 +79,64 @@ def _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du,
     ncontact = 0
     fn_sum = 0.0
     for i in range(n):
-        xi, yi, ai, mi = x[i, 0], x[i, 1], radii[i], mass[i]
+        xi, yi, ai = x[i, 0], x[i, 1], radii[i]
+        vxi = vyi = rwi = dxi = dyi = rthi = 0.0
+        if damped:
+            vxi, vyi = v[i, 0], v[i, 1]
+            if frictional:
+                rwi = ai * w[i]
+        if frictional:
+            dxi, dyi = c * du[i, 0], c * du[i, 1]
+            rthi = ai * (c * dth[i])
+        fxi, fyi, ti = force[i, 0], force[i, 1], torque[i]
         row_fn = 0.0
         for p in range(np.uint64(row_start[i]), np.uint64(row_start[i + 1])):
             j = nbr[p]
             dx = x[j, 0] + shift[p, 0] * lx - xi
             dy = x[j, 1] + shift[p, 1] * ly - yi
-            rs = ai + radii[j]
+            aj = radii[j]
+            rs = ai + aj
             r2 = dx * dx + dy * dy
             if r2 >= rs * rs:
                 if frictional:
                     spring[p] = 0.0
                 continue
-            m_eff = 0.0
-            dvx = dvy = rwi = rwj = 0.0
+            m_eff = dvx = dvy = rwj = 0.0
             if damped:
-                m_eff = mi * mass[j] / (mi + mass[j])
-                dvx = v[j, 0] - v[i, 0]
-                dvy = v[j, 1] - v[i, 1]
+                m_eff = meff[p]
+                dvx = v[j, 0] - vxi
+                dvy = v[j, 1] - vyi
                 if frictional:
-                    rwi = ai * w[i]
-                    rwj = radii[j] * w[j]
-            dux = duy = rthi = rthj = 0.0
-            s0 = 0.0
+                    rwj = aj * w[j]
+            dux = duy = rthj = s0 = 0.0
             if frictional:
-                dux = c * du[j, 0] - c * du[i, 0]
-                duy = c * du[j, 1] - c * du[i, 1]
-                rthi = ai * (c * dth[i])
-                rthj = radii[j] * (c * dth[j])
+                dux = c * du[j, 0] - dxi
+                duy = c * du[j, 1] - dyi
+                rthj = aj * (c * dth[j])
                 s0 = spring[p]
             fx, fy, ft, fn, s = _pair_force(dx, dy, r2, rs, m_eff, dvx, dvy, rwi, rwj, dux, duy,
                                             rthi, rthj, s0, kn, kt, mu, gamma_n, gamma_t,
                                             frictional, damped)
             ncontact += 1
             row_fn += abs(fn)
-            force[i, 0] += fx
-            force[i, 1] += fy
-            force[j, 0] -= fx
-            force[j, 1] -= fy
+            fxi += fx
+            fyi += fy
             if frictional:
                 spring[p] = s
-                torque[i] += ai * ft
-                torque[j] += radii[j] * ft
+                ti += ai * ft
+            if j == i:  # a disk touching its own image (tiny boxes): both ends are i
+                fxi -= fx
+                fyi -= fy
+                if frictional:
+                    ti += aj * ft
+            else:
+                force[j, 0] -= fx
+                force[j, 1] -= fy
+                if frictional:
+                    torque[j] += aj * ft
+        force[i, 0] = fxi
+        force[i, 1] = fyi
+        torque[i] = ti
         fn_sum += row_fn
     return ncontact, fn_sum
 
@@ -146,7 +176,7 @@ def _incidence(row_start, nbr, n):
 
 
 @njit(**JIT_PARALLEL)
-def _pair_forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
+def _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
                           kn, kt, mu, gamma_n, gamma_t, frictional, damped, pair_f, counts,
                           row_fn):
     """Each list entry's (fx, fy, f_t) into ``pair_f [m, 3]`` (zeros if not touching), in
@@ -156,14 +186,23 @@ def _pair_forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spri
     lx, ly = box[0], box[1]
     stats = counts.shape[0] == n
     for i in numba.prange(n):
-        xi, yi, ai, mi = x[i, 0], x[i, 1], radii[i], mass[i]
+        xi, yi, ai = x[i, 0], x[i, 1], radii[i]
+        vxi = vyi = rwi = dxi = dyi = rthi = 0.0
+        if damped:
+            vxi, vyi = v[i, 0], v[i, 1]
+            if frictional:
+                rwi = ai * w[i]
+        if frictional:
+            dxi, dyi = c * du[i, 0], c * du[i, 1]
+            rthi = ai * (c * dth[i])
         cnt = 0
         sfn = 0.0
         for p in range(np.uint64(row_start[i]), np.uint64(row_start[i + 1])):
             j = nbr[p]
             dx = x[j, 0] + shift[p, 0] * lx - xi
             dy = x[j, 1] + shift[p, 1] * ly - yi
-            rs = ai + radii[j]
+            aj = radii[j]
+            rs = ai + aj
             r2 = dx * dx + dy * dy
             if r2 >= rs * rs:
                 if frictional:
@@ -172,22 +211,18 @@ def _pair_forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spri
                 pair_f[p, 1] = 0.0
                 pair_f[p, 2] = 0.0
                 continue
-            m_eff = 0.0
-            dvx = dvy = rwi = rwj = 0.0
+            m_eff = dvx = dvy = rwj = 0.0
             if damped:
-                m_eff = mi * mass[j] / (mi + mass[j])
-                dvx = v[j, 0] - v[i, 0]
-                dvy = v[j, 1] - v[i, 1]
+                m_eff = meff[p]
+                dvx = v[j, 0] - vxi
+                dvy = v[j, 1] - vyi
                 if frictional:
-                    rwi = ai * w[i]
-                    rwj = radii[j] * w[j]
-            dux = duy = rthi = rthj = 0.0
-            s0 = 0.0
+                    rwj = aj * w[j]
+            dux = duy = rthj = s0 = 0.0
             if frictional:
-                dux = c * du[j, 0] - c * du[i, 0]
-                duy = c * du[j, 1] - c * du[i, 1]
-                rthi = ai * (c * dth[i])
-                rthj = radii[j] * (c * dth[j])
+                dux = c * du[j, 0] - dxi
+                duy = c * du[j, 1] - dyi
+                rthj = aj * (c * dth[j])
                 s0 = spring[p]
             fx, fy, ft, fn, s = _pair_force(dx, dy, r2, rs, m_eff, dvx, dvy, rwi, rwj, dux, duy,
                                             rthi, rthj, s0, kn, kt, mu, gamma_n, gamma_t,
@@ -229,14 +264,14 @@ def _gather(radii, pair_f, inc_start, inc_entries, frictional, force, torque):
 
 
 @njit(**JIT)
-def _forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
+def _forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
                      kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque,
                      inc_start, inc_entries, pair_f):
     """Same result as ``_forces_serial``; ``pair_f [m, 3]`` is a work buffer (fx, fy, ft)."""
     n = x.shape[0]
     counts = np.empty(n, np.int64)
     row_fn = np.empty(n)
-    _pair_forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
+    _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
                           kn, kt, mu, gamma_n, gamma_t, frictional, damped, pair_f, counts,
                           row_fn)
     _gather(radii, pair_f, inc_start, inc_entries, frictional, force, torque)

@@ -16,20 +16,23 @@ forces are current)::
 Rotations (and the slip ``dtheta``) are integrated only when the contact law is frictional.
 FIRE treats the generalised vector (v, a w) with forces (F, T/a), so both have force units.
 
-Velocity Verlet does the closing half kick of one step, the opening half kick of the next and
-the drift in one pass over the particles (``_advance``), with ``F/m`` computed once for both
-kicks, and takes the largest displacement since the list build in the same pass. Within a
-call, its slips are ``dt v`` read from the velocities (the forces take ``c = dt``); ``disp`` is
-written only when the kernel returns with forces pending. A non-finite velocity stops the run
-at the end of the pass in which it appeared.
+How velocity Verlet does it, with the same arithmetic: the closing half kick of a step, the
+opening half kick of the next and the drift are one pass over the particles, with ``F/m`` and
+``T/I`` computed once for both kicks (in a loop of their own, which the compiler vectorises),
+and the largest displacement since the list build is taken in the same pass. Within a call the
+slips are ``dt v``, read from the velocities (the force kernels take ``c = dt``); ``disp`` is
+written only when the kernel returns with forces pending. The reduced masses of the list
+entries are computed once per call. With ``parallel`` the pairs are evaluated in parallel and
+the per-particle gather of their forces is fused with the kicks and the drift. A non-finite
+velocity stops the run at the end of the pass in which it appeared.
 """
 
 import numba
 import numpy as np
 
-from ._config import (JIT, JIT_PARALLEL, PARALLEL_CHUNKS, STATUS_CONVERGED, STATUS_DONE, STATUS_MAX_ITER,
-                      STATUS_NONFINITE, STATUS_REBUILD, STATUS_STALLED, njit)
-from .forces import _forces_parallel, _forces_serial, _pair_forces_parallel
+from ._config import (JIT, JIT_PARALLEL, PARALLEL_CHUNKS, STATUS_CONVERGED, STATUS_DONE,
+                      STATUS_MAX_ITER, STATUS_NONFINITE, STATUS_REBUILD, STATUS_STALLED, njit)
+from .forces import _forces_parallel, _forces_serial, _pair_forces_parallel, _pair_meff
 from .neighbors import _max_nonaffine_displacement
 
 
@@ -42,23 +45,31 @@ def _stale(x, x0, box, box0, reach, skin):
 
 
 @njit(**JIT)
-def _eval(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c, law,
+def _reduced_masses(mass, row_start, nbr, damped):
+    """``_pair_meff`` when the law is damped (only the viscous terms use it), else empty."""
+    if damped:
+        return _pair_meff(mass, row_start, nbr)
+    return np.empty(0)
+
+
+@njit(**JIT)
+def _eval(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c, law,
           frictional, damped, force, torque, parallel, inc_start, inc_entries, pair_f):
     """Forces from the current state, the springs advancing by the slips ``c du``, ``c dth``."""
     kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
     if parallel:
-        return _forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du,
+        return _forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
                                 dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force,
                                 torque, inc_start, inc_entries, pair_f)
-    return _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth, c,
+    return _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
                           kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)
 
 
 @njit(**JIT)
-def _eval_pending(x, v, w, radii, mass, box, row_start, nbr, shift, spring, disp, dtheta, law,
+def _eval_pending(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp, dtheta, law,
                   frictional, damped, force, torque, parallel, inc_start, inc_entries, pair_f):
     """Forces from the current state, consuming the accumulated displacements."""
-    nc, fn_sum = _eval(x, v, w, radii, mass, box, row_start, nbr, shift, spring, disp, dtheta,
+    nc, fn_sum = _eval(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp, dtheta,
                        1.0, law, frictional, damped, force, torque, parallel, inc_start,
                        inc_entries, pair_f)
     disp[:, :] = 0.0
@@ -73,30 +84,55 @@ def _kick(u, a, h, damping):
     return u + h * (a - damping * u)
 
 
+@njit(inline="always", **JIT)
+def _advance_one(vx, vy, wi, ax, ay, alpha, h, damping, closing, drift, frictional):
+    """The kicks of one particle: (vx, vy, w, vx + vy after the closing kick)."""
+    fin = 0.0
+    if closing:
+        vx = _kick(vx, ax, h, damping)
+        vy = _kick(vy, ay, h, damping)
+        fin = vx + vy
+        if frictional:
+            wi = _kick(wi, alpha, h, damping)
+    if drift:
+        vx = _kick(vx, ax, h, damping)
+        vy = _kick(vy, ay, h, damping)
+        if frictional:
+            wi = _kick(wi, alpha, h, damping)
+    return vx, vy, wi, fin
+
+
 @njit(**JIT)
 def _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x, lam_y, dt, damping,
-                    closing, drift, frictional):
+                    closing, drift, frictional, acc, alpha):
     """Closing half kick (if ``closing``), then opening half kick and drift (if ``drift``).
 
-    Returns (sum of the closing-kicked velocities, for the finiteness check; largest squared
-    displacement ``|x - lam x0|^2`` after the drift).
+    ``acc [n, 2]`` and ``alpha [n]`` are work arrays. Returns (sum of the closing-kicked
+    velocities, for the finiteness check; largest squared displacement ``|x - lam x0|^2``).
     """
+    n = x.shape[0]
     h = 0.5 * dt
+    f1 = force.reshape(2 * n)
+    a1 = acc.reshape(2 * n)
+    for i in range(n):
+        m = mass[i]
+        a1[2 * i] = f1[2 * i] / m
+        a1[2 * i + 1] = f1[2 * i + 1] / m
+    if frictional:
+        for i in range(n):
+            alpha[i] = torque[i] / inertia[i]
     finite = 0.0
     d2max = 0.0
-    for i in range(x.shape[0]):
-        m = mass[i]
-        ax = force[i, 0] / m
-        ay = force[i, 1] / m
-        vx = v[i, 0]
-        vy = v[i, 1]
-        if closing:
-            vx = _kick(vx, ax, h, damping)
-            vy = _kick(vy, ay, h, damping)
-            finite += vx + vy
+    for i in range(n):
+        vx, vy, wi, fin = _advance_one(v[i, 0], v[i, 1], w[i] if frictional else 0.0, a1[2 * i],
+                                       a1[2 * i + 1], alpha[i] if frictional else 0.0, h,
+                                       damping, closing, drift, frictional)
+        finite += fin
+        v[i, 0] = vx
+        v[i, 1] = vy
+        if frictional:
+            w[i] = wi
         if drift:
-            vx = _kick(vx, ax, h, damping)
-            vy = _kick(vy, ay, h, damping)
             xx = x[i, 0] + dt * vx
             yy = x[i, 1] + dt * vy
             x[i, 0] = xx
@@ -106,33 +142,27 @@ def _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x, lam_y, dt,
             d2 = ex * ex + ey * ey
             if d2 > d2max:
                 d2max = d2
-        v[i, 0] = vx
-        v[i, 1] = vy
-        if frictional:
-            alpha = torque[i] / inertia[i]
-            wi = w[i]
-            if closing:
-                wi = _kick(wi, alpha, h, damping)
-            if drift:
-                wi = _kick(wi, alpha, h, damping)
-            w[i] = wi
     return finite, d2max
 
 
 @njit(**JIT_PARALLEL)
 def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, dt, damping,
-                    gather, closing, drift, frictional, pair_f, inc_start, inc_entries, chunk_out):
+                    gather, closing, drift, frictional, pair_f, inc_start, inc_entries, acc,
+                    alpha, chunk_out):
     """``_gather`` (if ``gather``, else the forces are current) and ``_advance_serial`` in one
-    parallel pass; ``chunk_out [c, 2]`` receives each chunk's (finite sum, largest squared
-    displacement)."""
+    parallel pass over chunks of particles; ``chunk_out [c, 2]`` receives each chunk's
+    (finite sum, largest squared displacement). No array-taking calls in the parallel body:
+    their reference counting would contend between threads."""
     n = x.shape[0]
     h = 0.5 * dt
     nchunk = chunk_out.shape[0]
+    f1 = force.reshape(2 * n)
+    a1 = acc.reshape(2 * n)
     for c in numba.prange(nchunk):
-        finite = 0.0
-        d2max = 0.0
-        for k in range(c * n // nchunk, (c + 1) * n // nchunk):
-            if gather:
+        lo = c * n // nchunk
+        hi = (c + 1) * n // nchunk
+        if gather:
+            for k in range(lo, hi):
                 fx = 0.0
                 fy = 0.0
                 tq = 0.0
@@ -147,46 +177,39 @@ def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam
                         fx += pair_f[p, 0]
                         fy += pair_f[p, 1]
                     tq += ak * pair_f[p, 2]
-                if not frictional:
-                    tq = 0.0
                 force[k, 0] = fx
                 force[k, 1] = fy
-                torque[k] = tq
-            else:
-                fx = force[k, 0]
-                fy = force[k, 1]
-                tq = torque[k]
-            m = mass[k]
-            ax = fx / m
-            ay = fy / m
-            vx = v[k, 0]
-            vy = v[k, 1]
-            if closing:
-                vx = _kick(vx, ax, h, damping)
-                vy = _kick(vy, ay, h, damping)
-                finite += vx + vy
-            if drift:
-                vx = _kick(vx, ax, h, damping)
-                vy = _kick(vy, ay, h, damping)
-                xx = x[k, 0] + dt * vx
-                yy = x[k, 1] + dt * vy
-                x[k, 0] = xx
-                x[k, 1] = yy
-                ex = xx - lam_x * x0[k, 0]
-                ey = yy - lam_y * x0[k, 1]
-                d2 = ex * ex + ey * ey
-                if d2 > d2max:
-                    d2max = d2
-            v[k, 0] = vx
-            v[k, 1] = vy
+                torque[k] = tq if frictional else 0.0
+        finite = 0.0
+        d2max = 0.0
+        if closing or drift:
+            for k in range(lo, hi):
+                m = mass[k]
+                a1[2 * k] = f1[2 * k] / m
+                a1[2 * k + 1] = f1[2 * k + 1] / m
             if frictional:
-                alpha = tq / inertia[k]
-                wk = w[k]
-                if closing:
-                    wk = _kick(wk, alpha, h, damping)
+                for k in range(lo, hi):
+                    alpha[k] = torque[k] / inertia[k]
+            for k in range(lo, hi):
+                vx, vy, wk, fin = _advance_one(v[k, 0], v[k, 1], w[k] if frictional else 0.0,
+                                               a1[2 * k], a1[2 * k + 1],
+                                               alpha[k] if frictional else 0.0, h, damping,
+                                               closing, drift, frictional)
+                finite += fin
+                v[k, 0] = vx
+                v[k, 1] = vy
+                if frictional:
+                    w[k] = wk
                 if drift:
-                    wk = _kick(wk, alpha, h, damping)
-                w[k] = wk
+                    xx = x[k, 0] + dt * vx
+                    yy = x[k, 1] + dt * vy
+                    x[k, 0] = xx
+                    x[k, 1] = yy
+                    ex = xx - lam_x * x0[k, 0]
+                    ey = yy - lam_y * x0[k, 1]
+                    d2 = ex * ex + ey * ey
+                    if d2 > d2max:
+                        d2max = d2
         chunk_out[c, 0] = finite
         chunk_out[c, 1] = d2max
 
@@ -196,11 +219,15 @@ def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inerti
             row_start, nbr, shift, spring, disp, dtheta, x0, box0, reach, skin, law, frictional,
             damped, parallel, inc_start, inc_entries, pair_f, flags):
     """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done)."""
+    n = x.shape[0]
     done = 0
     kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
     lam_x = box[0] / box0[0]
     lam_y = box[1] / box0[1]
     affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
+    meff = _reduced_masses(mass, row_start, nbr, damped)
+    acc = np.empty((n, 2))
+    alpha = np.empty(n if frictional else 0)
     # chunks of the parallel pass (a constant: numba.get_num_threads() would make this uncacheable)
     chunk_out = np.zeros((PARALLEL_CHUNKS if parallel else 1, 2))
     no_counts = np.empty(0, np.int64)
@@ -215,11 +242,11 @@ def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inerti
             # follow a drift by dt v
             du, dth, c = (disp, dtheta, 1.0) if first else (v, w, dt)
             if parallel:
-                _pair_forces_parallel(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du,
+                _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
                                       dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
                                       pair_f, no_counts, no_fn)
             else:
-                _forces_serial(x, v, w, radii, mass, box, row_start, nbr, shift, spring, du, dth,
+                _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth,
                                c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)
             if first:
                 disp[:, :] = 0.0
@@ -233,14 +260,14 @@ def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inerti
             if evaluated or closing or drift:
                 _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, dt,
                                 background_damping, evaluated, closing, drift, frictional, pair_f,
-                                inc_start, inc_entries, chunk_out)
+                                inc_start, inc_entries, acc, alpha, chunk_out)
                 for k in range(chunk_out.shape[0]):
                     finite += chunk_out[k, 0]
                     d2max = max(d2max, chunk_out[k, 1])
         elif closing or drift:
             finite, d2max = _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x,
                                             lam_y, dt, background_damping, closing, drift,
-                                            frictional)
+                                            frictional, acc, alpha)
         if closing:
             flags[0] = 0
             done += 1
@@ -252,7 +279,7 @@ def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inerti
         flags[1] = 0
         if 2.0 * np.sqrt(d2max) + affine >= skin:
             # the next call evaluates the forces first: leave it the slips of this drift
-            for i in range(x.shape[0]):
+            for i in range(n):
                 disp[i, 0] = dt * v[i, 0]
                 disp[i, 1] = dt * v[i, 1]
                 if frictional:
@@ -291,9 +318,10 @@ def _fire_run(max_iter, ftol, ftol_abs, fire, params, x, v, w, force, torque, ma
     lam_x = box[0] / box0[0]
     lam_y = box[1] / box0[1]
     affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
+    meff = _reduced_masses(mass, row_start, nbr, damped)
     while True:
         if flags[1] == 0:
-            nc, fn_sum = _eval_pending(x, v, w, radii, mass, box, row_start, nbr, shift, spring,
+            nc, fn_sum = _eval_pending(x, v, w, radii, meff, box, row_start, nbr, shift, spring,
                                        disp, dtheta, law, frictional, damped, force, torque,
                                        parallel, inc_start, inc_entries, pair_f)
             flags[1] = 1
