@@ -69,13 +69,16 @@ def tiled_packing(n: int, seed: int = 0, tile: int = 2500) -> State:
     return state
 
 
-def _peak_rss_mb() -> float:
+def _status_mb(key: str) -> float:
+    """``VmHWM`` (peak resident set) or ``VmRSS`` (current) of this process, in MB."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
-
-
-def _rss_mb() -> float:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
 def _timed_md(state: State, steps: int, threads: int):
@@ -172,7 +175,7 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0) -> di
     _timed_md(prepare_packing(300, seed=seed, relax_iter=50), 5, 1)  # compile before measuring
     if threads > 1:
         _timed_md(prepare_packing(PARALLEL_MIN_PARTICLES, seed=seed, relax_iter=50), 5, threads)
-    rss_base = _rss_mb()
+    rss_base = _status_mb("VmRSS")
     t0 = time.perf_counter()
     state = tiled_packing(n, seed=seed)
     t_prep = time.perf_counter() - t0
@@ -183,7 +186,7 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0) -> di
         "ns_per_particle_step": 1e9 * seconds / (state.n * steps),
         "particle_steps_per_s": state.n * steps / seconds,
         "rebuilds": rebuilds,
-        "peak_rss_mb": _peak_rss_mb(),
+        "peak_rss_mb": _status_mb("VmHWM"),
         "rss_before_mb": rss_base,
         "pairs_per_particle": len(sim.nlist.nbr) / state.n,
     }

@@ -294,7 +294,8 @@ class Simulation:
                         f"MD blew up by step {done}: the total energy (kinetic + elastic) grew "
                         f"from {e0:.6g} to {energy:.6g}, above {ENERGY_GROWTH_MAX:g}x its start "
                         f"+ {floor:.3g}, which damping and friction cannot do: dt = {dt:.6g} too "
-                        f"large? (stability bound of the stiffest pair {stability_dt(s, self.law):.6g})",
+                        f"large? (stability bound of the stiffest pair "
+                        f"{stability_dt(s, self.law):.6g})",
                         cause="energy" if math.isfinite(energy) else "non-finite", step=done)
             if done >= nsteps:
                 break

@@ -33,8 +33,11 @@ from .state import ContactLaw, State, random_packing
 LAW_FRICTIONAL = ContactLaw(kn=1.0, kt=0.5, mu=1.0)
 LAW_FRICTIONLESS = ContactLaw(kn=1.0, kt=0.0, mu=0.0)
 PHI = 0.88  # well above jamming for both laws, so the packings stay dense during the runs
-VELOCITY = 0.01  # standard deviation of each velocity component: KE ~ 1e-4 n, E ~ 0.3 n kn a^2 / 1000
-SWEEP_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5)  # of the pair bound
+# standard deviation of each velocity component: KE ~ 3e-4 kn a^2 per disk, about the elastic
+# energy of the relaxed frictionless packing, so that contacts open and close during the runs
+VELOCITY = 0.01
+# dt of the sweep in units of the pair bound
+SWEEP_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5)
 # dt in units of sqrt(m_min/kn), halving from 4x the default: each run covers the same time
 DRIFT_FRACTIONS = (4 * DT_FRACTION, 2 * DT_FRACTION, DT_FRACTION, DT_FRACTION / 2)
 # A run is converged in dt if its final energy is within this fraction of E0 of the smallest-dt
@@ -88,23 +91,26 @@ def energy_run(state: State, law: ContactLaw, dt: float, steps: int,
 
     Returns ``outcome`` ('ran', 'refused' or 'blew up'), ``step`` and ``cause`` of a blow-up,
     ``message``, the relative energy changes ``final_rel = (E_end - E0)/E0`` and ``max_rel =
-    max |E - E0|/E0`` over the samples (of a run that ran), and ``steps``.
+    max |E - E0|/E0`` over the samples and ``trace``, (E - E0)/E0 at each sample (of a run that
+    ran), and ``steps``.
     """
     sim = Simulation(state.copy(), law)
     e0 = sim.total_energy()
     samples = max(1, min(samples, steps))
     chunk = steps // samples
-    done, worst, energy = 0, 0.0, e0
+    done, worst, energy, trace = 0, 0.0, e0, []
     out = {"dt": dt, "steps": chunk * samples, "outcome": "ran", "step": None, "cause": None,
            "message": "", "e0": e0, "final_rel": None, "max_rel": None}
     # run_md compares with the energy at the start of each call; the run's own start counts here
-    limit = ENERGY_GROWTH_MAX * e0 + ENERGY_FLOOR * state.n * law.kn * float(np.mean(state.radii)) ** 2
+    floor = ENERGY_FLOOR * state.n * law.kn * float(np.mean(state.radii)) ** 2
+    limit = ENERGY_GROWTH_MAX * e0 + floor
     try:
         for _ in range(samples):
             sim.run_md(chunk, dt)
             done += chunk
             energy = sim.total_energy()
             worst = max(worst, abs(energy - e0))
+            trace.append((energy - e0) / e0)
             if not energy <= limit:
                 raise SimulationError(f"MD blew up by step {done}: the total energy grew from "
                                       f"{e0:.6g} to {energy:.6g}", cause="energy", step=0)
@@ -113,7 +119,7 @@ def energy_run(state: State, law: ContactLaw, dt: float, steps: int,
         out.update(outcome="refused" if refused else "blew up", cause=exc.cause,
                    step=None if refused else done + (exc.step or 0), message=str(exc))
         return out
-    out.update(final_rel=(energy - e0) / e0, max_rel=worst / e0)
+    out.update(final_rel=(energy - e0) / e0, max_rel=worst / e0, trace=trace)
     return out
 
 
@@ -142,7 +148,10 @@ def drift_scaling(state: State, law: ContactLaw, steps: int, fractions=DRIFT_FRA
                   samples: int = SAMPLES) -> dict:
     """NVE energy error against dt: the run at the default dt takes ``steps`` steps, the others
     the same time (so that their energies are sampled at the same instants). ``exponent`` is the
-    least-squares slope of log max_rel against log dt (2 for velocity Verlet)."""
+    least-squares slope of log max_rel against log dt over the whole run, ``exponent_early``
+    that of the largest |E - E0| in the first tenth of it. Velocity Verlet's bounded energy
+    fluctuation is second order; over long runs the errors of contacts that open and close
+    accumulate into a secular drift, which need not follow dt^2."""
     unit = math.sqrt(float(state.masses.min()) / law.kn)
     # chunks at the default dt: a multiple of every dt's ratio to it (the fractions halve)
     q = max(1, round(max(fractions) / DT_FRACTION))
@@ -154,15 +163,22 @@ def drift_scaling(state: State, law: ContactLaw, steps: int, fractions=DRIFT_FRA
         row["fraction"] = f
         row["time"] = chunk * samples * f * unit
         rows.append(row)
-    good = [r for r in rows if r["outcome"] == "ran" and r["max_rel"] and r["max_rel"] > 0]
-    exponent = None
-    if len(good) >= 2:
-        x = np.log([r["dt"] for r in good])
-        y = np.log([r["max_rel"] for r in good])
-        exponent = float(np.polyfit(x, y, 1)[0])
+    early = max(1, samples // 10)
     return {"law": _law_dict(law), "n": state.n, "phi": state.packing_fraction,
             "steps_at_default_dt": chunk_default * samples, "unit": unit,
-            "exponent": exponent, "rows": rows}
+            "exponent": _slope(rows, lambda r: r["max_rel"]),
+            "exponent_early": _slope(rows, lambda r: max(abs(e) for e in r["trace"][:early])),
+            "early_fraction": early / samples, "rows": rows}
+
+
+def _slope(rows: list[dict], error) -> float | None:
+    """Least-squares slope of log(error) against log(dt) over the runs that ran."""
+    points = [(r["dt"], error(r)) for r in rows if r["outcome"] == "ran"]
+    points = [(dt, e) for dt, e in points if e > 0]
+    if len(points) < 2:
+        return None
+    x, y = np.log(np.array(points)).T
+    return float(np.polyfit(x, y, 1)[0])
 
 
 def bench_stability(n: int = 256, steps: int = 4000, seed: int = 0) -> dict:

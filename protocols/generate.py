@@ -43,6 +43,8 @@ class GenerateParams(StageParams):
     ftol: float = Field(1e-6, gt=0, lt=1, description="FIRE tolerance: max residual / mean contact force")
     max_iter: int = Field(200_000, ge=100, description="FIRE iteration bound per relaxation")
     max_trials: int = Field(200, ge=1, description="bound on compression trials")
+    max_overshoots: int = Field(8, ge=1, description="compress: stop after this many jams above "
+                                "the window and keep the least-pressure one")
     gap_max: float = Field(0.2, gt=0, description="gaps up to this (x mean diameter) go into Q0(xi)")
 
     @model_validator(mode="after")
@@ -119,6 +121,7 @@ def run(state, params: GenerateParams, ctx) -> StageResult:
     # enough to tell P < p_lo; an accepted state is then relaxed on the relative criterion alone.
     ftol_abs = 1e-2 * p_lo * law.kn * a_mean
     best, best_P = None, math.inf
+    overshoots = 0
     lo_checked = phi_hi is not None  # phi_lo was tried on the decompression branch
     step = float(ctx.resume.progress.get("phi_step", params.dphi)) if ctx.resume else params.dphi
     for trial in range(trial0, params.max_trials):
@@ -148,10 +151,17 @@ def run(state, params: GenerateParams, ctx) -> StageResult:
             best = sim
             break
         if params.protocol == "compress":
-            if P > p_hi:  # jammed too hard: the overshoot sets P, so retry with a smaller step
+            if P > p_hi:  # jammed too hard: retry from the unjammed state with a smaller step
                 if res.converged and P < best_P:
                     best, best_P = sim, P
                 step *= 0.25
+                overshoots += 1
+                if overshoots >= params.max_overshoots:
+                    # A frictional packing arrests at a pressure set by the relaxation dynamics
+                    # (about 7e-5 kn at N = 3000), whatever the step: keep the least one.
+                    ctx.message(f"jamming overshot the window {params.max_overshoots} times; "
+                                f"keeping the least-pressure jammed state (P = {best_P:.3g})")
+                    break
             else:
                 phi_lo, base, step = phi, sim.state, min(2.0 * step, params.dphi)
             if step < 1e-12:

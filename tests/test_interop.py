@@ -243,6 +243,10 @@ def test_the_good_file_reads(tmp_path):
     assert np.array_equal(s.positions, [[5, 5], [1, 1], [18, 2]])
     assert np.array_equal(s.velocities, [[0.1, 0], [0, 0.2], [0, 0]])
     assert np.array_equal(s.angular_velocities, [0.5, 0, 0])
+    path.write_text(GOOD.split("Velocities")[0])  # without velocities: at rest
+    parsed = read_lammps_data(path)
+    assert not parsed.has_velocities and np.all(parsed.state.velocities == 0)
+    assert np.array_equal(parsed.state.positions, s.positions)
 
 
 BAD = {

@@ -249,7 +249,7 @@ def test_the_nve_energy_error_is_second_order(bench):
     assert max(times) == pytest.approx(min(times), rel=1e-12)  # the same time for every dt
     # velocity Verlet: p = 2; higher orders (~(omega dt)^2 ~ 10% at the largest dt) and contact
     # changes perturb the fitted slope by ~0.1 (measured 2.03 here, 1.94-2.04 at other sizes)
-    assert 1.7 < d["exponent"] < 2.3
+    assert 1.7 < d["exponent"] < 2.3 and 1.7 < d["exponent_early"] < 2.3
     assert rows[2]["max_rel"] < 1e-3  # the default dt: ~1e-4 of E
 
 

@@ -8,11 +8,11 @@ from typing import Annotated
 import typer
 
 from .. import benchmarks
-from .app import bench_app, console, fail
+from .app import bench_app, fail
 
 
 def _say(text: str):
-    console.print(text, markup=False, highlight=False)
+    typer.echo(text)
 
 
 @bench_app.command("md")

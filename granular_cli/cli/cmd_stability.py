@@ -11,6 +11,7 @@ import typer
 from rich.table import Table
 
 from .app import bench_app, console, fail
+from .cmd_theory import _finite_or_none
 
 
 def _say(text: str):
@@ -56,7 +57,9 @@ def _render(res: dict):
         table.add_row(f"{r['fraction']:g}", str(r["steps"]), r["outcome"], _g(r["final_rel"]),
                       _g(r["max_rel"]))
     console.print(table)
-    _say(f"max|dE| ~ dt^p with p = {_g(d['exponent'])} (velocity Verlet: 2)")
+    _say(f"max|dE| ~ dt^p with p = {_g(d['exponent'])} over the whole run, p = "
+         f"{_g(d['exponent_early'])} over its first {d['early_fraction']:.0%} (velocity Verlet's "
+         f"bounded fluctuation: 2; contacts that open and close add a secular drift)")
 
 
 @bench_app.command("stability")
@@ -77,12 +80,7 @@ def stability_cmd(
         fail("--n must be >= 2 and --steps >= 1")
     res = bench_stability(n=n, steps=steps, seed=seed)
     if as_json:
-        typer.echo(json.dumps(res, allow_nan=False, default=_json_default))
+        typer.echo(json.dumps(_finite_or_none(res), allow_nan=False))
         return
     _render(res)
 
-
-def _json_default(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")

@@ -55,12 +55,18 @@ def _reduced_masses(mass, row_start, nbr, damped):
 @njit(**JIT)
 def _eval(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c, law,
           frictional, damped, force, torque, parallel, inc_start, inc_entries, pair_f):
-    """Forces from the current state, the springs advancing by the slips ``c du``, ``c dth``."""
+    """Forces from the current state, the springs advancing by the slips ``c du``, ``c dth``.
+
+    The parallel kernels are only reachable with a ``pair_f`` array: called with ``None`` for the
+    parallel work arrays, numba prunes that branch and never compiles them (a third of a cold
+    compile).
+    """
     kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
-    if parallel:
-        return _forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
-                                dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force,
-                                torque, inc_start, inc_entries, pair_f)
+    if pair_f is not None:
+        if parallel:
+            return _forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
+                                    dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
+                                    force, torque, inc_start, inc_entries, pair_f)
     return _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
                           kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)
 
@@ -215,13 +221,52 @@ def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam
 
 
 @njit(**JIT)
+def _md_forces(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c, law,
+               frictional, damped, force, torque, parallel, pair_f):
+    """The pair loop of one velocity-Verlet step: into ``force``, ``torque`` (serial) or into
+    ``pair_f``, gathered by ``_md_advance`` (parallel; pruned when ``pair_f`` is None)."""
+    kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
+    if pair_f is not None:
+        if parallel:
+            _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
+                                  dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
+                                  pair_f, np.empty(0, np.int64), np.empty(0))
+            return
+    _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c, kn, kt,
+                   mu, gamma_n, gamma_t, frictional, damped, force, torque)
+
+
+@njit(**JIT)
+def _md_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, dt, damping,
+                gather, closing, drift, frictional, parallel, inc_start, inc_entries, pair_f,
+                acc, alpha, chunk_out):
+    """Kicks and drift (``_advance_serial``, or ``_gather_advance`` in parallel): returns
+    (finite sum, largest squared displacement)."""
+    if pair_f is not None:
+        if parallel:
+            finite = 0.0
+            d2max = 0.0
+            if gather or closing or drift:
+                _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y,
+                                dt, damping, gather, closing, drift, frictional, pair_f,
+                                inc_start, inc_entries, acc, alpha, chunk_out)
+                for k in range(chunk_out.shape[0]):
+                    finite += chunk_out[k, 0]
+                    d2max = max(d2max, chunk_out[k, 1])
+            return finite, d2max
+    if closing or drift:
+        return _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x, lam_y, dt,
+                               damping, closing, drift, frictional, acc, alpha)
+    return 0.0, 0.0
+
+
+@njit(**JIT)
 def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii, box,
             row_start, nbr, shift, spring, disp, dtheta, x0, box0, reach, skin, law, frictional,
             damped, parallel, inc_start, inc_entries, pair_f, flags):
     """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done)."""
     n = x.shape[0]
     done = 0
-    kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
     lam_x = box[0] / box0[0]
     lam_y = box[1] / box0[1]
     affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
@@ -229,9 +274,7 @@ def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inerti
     acc = np.empty((n, 2))
     alpha = np.empty(n if frictional else 0)
     # chunks of the parallel pass (a constant: numba.get_num_threads() would make this uncacheable)
-    chunk_out = np.zeros((PARALLEL_CHUNKS if parallel else 1, 2))
-    no_counts = np.empty(0, np.int64)
-    no_fn = np.empty(0)
+    chunk_out = np.zeros((PARALLEL_CHUNKS, 2))
     first = True
     while True:
         closing = flags[0] == 1
@@ -240,34 +283,21 @@ def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inerti
         if evaluated:
             # the first evaluation consumes the slips pending from before this call; later ones
             # follow a drift by dt v
-            du, dth, c = (disp, dtheta, 1.0) if first else (v, w, dt)
-            if parallel:
-                _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
-                                      dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
-                                      pair_f, no_counts, no_fn)
-            else:
-                _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth,
-                               c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)
             if first:
+                _md_forces(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp, dtheta,
+                           1.0, law, frictional, damped, force, torque, parallel, pair_f)
                 disp[:, :] = 0.0
                 if frictional:
                     dtheta[:] = 0.0
+            else:
+                _md_forces(x, v, w, radii, meff, box, row_start, nbr, shift, spring, v, w, dt, law,
+                           frictional, damped, force, torque, parallel, pair_f)
             flags[1] = 1
         first = False
-        finite = 0.0
-        d2max = 0.0
-        if parallel:
-            if evaluated or closing or drift:
-                _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, dt,
-                                background_damping, evaluated, closing, drift, frictional, pair_f,
-                                inc_start, inc_entries, acc, alpha, chunk_out)
-                for k in range(chunk_out.shape[0]):
-                    finite += chunk_out[k, 0]
-                    d2max = max(d2max, chunk_out[k, 1])
-        elif closing or drift:
-            finite, d2max = _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x,
-                                            lam_y, dt, background_damping, closing, drift,
-                                            frictional, acc, alpha)
+        finite, d2max = _md_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x,
+                                    lam_y, dt, background_damping, evaluated, closing, drift,
+                                    frictional, parallel, inc_start, inc_entries, pair_f, acc,
+                                    alpha, chunk_out)
         if closing:
             flags[0] = 0
             done += 1

@@ -25,6 +25,19 @@ def _pair_in_range(x, radii, i, j, sx, sy, lx, ly, skin):
 
 
 @njit(**JIT)
+def _grow(nbr, shift):
+    """The list arrays with twice the capacity."""
+    m = nbr.shape[0]
+    nbr2 = np.empty(2 * m, np.uint32)
+    shift2 = np.empty((2 * m, 2), np.int32)
+    for p in range(m):
+        nbr2[p] = nbr[p]
+        shift2[p, 0] = shift[p, 0]
+        shift2[p, 1] = shift[p, 1]
+    return nbr2, shift2
+
+
+@njit(**JIT)
 def _build_cells(x, radii, box, skin, ncx, ncy):
     """Cell-list build; requires at least 3 cells of width >= 2 a_max + skin along each axis.
 
@@ -73,9 +86,8 @@ def _build_cells(x, radii, box, skin, ncx, ncy):
         cky[q] = ky[i]
         fill[cell[i]] += 1
 
-    cap = 4 * n + 16
-    nbr = np.empty(cap, np.uint32)
-    shift = np.empty((cap, 2), np.int32)
+    nbr = np.empty(4 * n + 16, np.uint32)
+    shift = np.empty((4 * n + 16, 2), np.int32)
     row_start = np.empty(n + 1, np.int64)
     m = 0
     for i in range(n):
@@ -110,13 +122,8 @@ def _build_cells(x, radii, box, skin, ncx, ncy):
                     rc = ai + ca[q] + skin
                     # one branch, not two hard-to-predict ones (half the candidates have j < i)
                     if (j > i) & (dx * dx + dy * dy < rc * rc):
-                        if m == cap:
-                            cap = 2 * cap
-                            nbr2 = np.empty(cap, np.uint32)
-                            shift2 = np.empty((cap, 2), np.int32)
-                            nbr2[:m] = nbr[:m]
-                            shift2[:m] = shift[:m]
-                            nbr, shift = nbr2, shift2
+                        if m == nbr.shape[0]:
+                            nbr, shift = _grow(nbr, shift)
                         # insertion into the sorted row: by (j, sx, sy)
                         b = m - 1
                         while b >= row_start[i] and (

@@ -1,0 +1,48 @@
+"""``granmod bench md`` and ``bench scale`` run and report what they promise (speed is never
+asserted: it is measured by the commands themselves)."""
+
+import json
+
+from typer.testing import CliRunner
+
+from granular_cli.cli.main import app
+
+runner = CliRunner()
+
+MD_KEYS = {"particle_steps_per_s", "ns_per_particle_step", "rebuilds", "compile_s", "threads",
+           "n", "steps", "all_ns_per_particle_step", "all_seconds", "parallel"}
+
+
+def test_bench_md_prints_one_json_object_with_the_keys():
+    # --no-compile: the compile probe runs fresh interpreters with an empty cache (minutes)
+    res = runner.invoke(app, ["bench", "md", "--n", "300", "--steps", "50", "--repeats", "2",
+                              "--no-compile", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert MD_KEYS <= set(out)
+    assert (out["n"], out["steps"], out["threads"], out["parallel"]) == (300, 50, 1, False)
+    assert len(out["all_seconds"]) == 2 and out["ns_per_particle_step"] > 0
+    assert out["compile_s"] is None
+    # the same start each repeat: the same number of list builds
+    assert out["all_rebuilds"][0] == out["all_rebuilds"][1] == out["rebuilds"]
+
+
+def test_bench_md_table_output():
+    res = runner.invoke(app, ["bench", "md", "--n", "200", "--steps", "20", "--repeats", "1",
+                              "--no-compile"])
+    assert res.exit_code == 0, res.output
+    assert "ns/particle-step" in res.output and "rebuilds" in res.output
+
+
+def test_bench_scale_reports_time_and_memory():
+    res = runner.invoke(app, ["bench", "scale", "--n", "400", "--steps", "10", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["n"] == 400 and out["steps"] == 10
+    assert out["peak_rss_mb"] >= out["rss_before_mb"] > 0
+    assert out["ns_per_particle_step"] > 0
+
+
+def test_bench_md_rejects_bad_arguments():
+    res = runner.invoke(app, ["bench", "md", "--n", "1", "--no-compile"])
+    assert res.exit_code == 2
