@@ -50,6 +50,19 @@ def prepare_packing(n: int, seed: int = 0, relax_iter: int = RELAX_ITER) -> Stat
     return state
 
 
+def spatial_order(state: State, cell: float = 2.0 * 1.05 + SKIN) -> State:
+    """The same packing with the disks relabelled in cell order (rows of cells, each row in
+    alternating direction), as LAMMPS sorts its atoms: partners get nearby indices, so the pair
+    loop reads memory that is near in cache and, in parallel, mostly owned by the same thread."""
+    c = np.floor((state.positions % state.box) / cell).astype(np.int64)
+    key = np.where(c[:, 1] % 2 == 0, c[:, 0], -c[:, 0])
+    order = np.lexsort((key, c[:, 1]))
+    return State(positions=state.positions[order], velocities=state.velocities[order],
+                 angular_velocities=state.angular_velocities[order], radii=state.radii[order],
+                 masses=state.masses[order], inertia=state.inertia[order], box=state.box.copy(),
+                 box_ref=state.box_ref.copy())
+
+
 def tiled_packing(n: int, seed: int = 0, tile: int = 2500) -> State:
     """About ``n`` disks: a relaxed periodic packing of about ``tile`` disks repeated k x k times.
 
@@ -81,6 +94,34 @@ def _status_mb(key: str) -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
 
 
+class _Load:
+    """CPU time the rest of the machine used while a measurement ran, as a fraction of all CPUs
+    (from /proc/stat minus this process): timings on a shared machine mean little without it."""
+
+    def __enter__(self):
+        self.t0, self.busy0, self.self0 = time.perf_counter(), self._busy(), self._self()
+        return self
+
+    def __exit__(self, *exc):
+        wall = time.perf_counter() - self.t0
+        others = (self._busy() - self.busy0) - (self._self() - self.self0)
+        self.fraction = max(0.0, others) / (wall * (os.cpu_count() or 1)) if wall > 0 else 0.0
+
+    @staticmethod
+    def _busy() -> float:
+        try:
+            with open("/proc/stat") as f:
+                v = [int(x) for x in f.readline().split()[1:]]
+        except OSError:
+            return 0.0
+        return (sum(v[:8]) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+
+    @staticmethod
+    def _self() -> float:
+        r = resource.getrusage(resource.RUSAGE_SELF)
+        return r.ru_utime + r.ru_stime
+
+
 def _timed_md(state: State, steps: int, threads: int):
     sim = Simulation(state.copy(), LAW, skin=SKIN, threads=threads)
     dt = md_dt(state)
@@ -92,7 +133,8 @@ def _timed_md(state: State, steps: int, threads: int):
 def md_throughput(state: State, steps: int, threads: int = 1, repeats: int = 3) -> dict:
     """Time ``run_md(steps)`` from the same start ``repeats`` times (after a warm-up run)."""
     _timed_md(state, min(steps, 20), threads)  # compiles or loads the kernels
-    runs = [_timed_md(state, steps, threads) for _ in range(repeats)]
+    with _Load() as load:
+        runs = [_timed_md(state, steps, threads) for _ in range(repeats)]
     seconds = [r[0] for r in runs]
     t = statistics.median(seconds)
     n = state.n
@@ -110,6 +152,7 @@ def md_throughput(state: State, steps: int, threads: int = 1, repeats: int = 3) 
         "pairs_per_particle": len(sim.nlist.nbr) / n,
         "contacts_per_particle": sim.contacts().count / n,
         "dt": md_dt(state),
+        "background_load": load.fraction,
     }
 
 
@@ -157,10 +200,14 @@ def compile_time(threads: int = 1, cache_dir: str | None = None) -> dict:
 
 
 def bench_md(n: int = 3000, steps: int = 20000, threads: int = 1, repeats: int = 3,
-             seed: int = 0, compile: bool = True) -> dict:
-    """``granmod bench md``: throughput of velocity Verlet on the reference system."""
+             seed: int = 0, compile: bool = True, sort: bool = False) -> dict:
+    """``granmod bench md``: throughput of velocity Verlet on the reference system (with the
+    disks relabelled by ``spatial_order`` if ``sort``)."""
     state = prepare_packing(n, seed=seed)
+    if sort:
+        state = spatial_order(state)
     result = md_throughput(state, steps, threads=threads, repeats=repeats)
+    result["sorted"] = sort
     if compile:
         ct = compile_time(threads)
         result["compile_s"] = {"cold": ct["cold"]["compile_s"], "warm": ct["warm"]["compile_s"]}
@@ -170,7 +217,8 @@ def bench_md(n: int = 3000, steps: int = 20000, threads: int = 1, repeats: int =
     return result
 
 
-def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0) -> dict:
+def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
+                sort: bool = False) -> dict:
     """``granmod bench scale``: wall time, throughput and peak RSS of a short run at large n."""
     _timed_md(prepare_packing(300, seed=seed, relax_iter=50), 5, 1)  # compile before measuring
     if threads > 1:
@@ -178,8 +226,11 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0) -> di
     rss_base = _status_mb("VmRSS")
     t0 = time.perf_counter()
     state = tiled_packing(n, seed=seed)
+    if sort:
+        state = spatial_order(state)
     t_prep = time.perf_counter() - t0
-    seconds, rebuilds, sim = _timed_md(state, steps, threads)
+    with _Load() as load:
+        seconds, rebuilds, sim = _timed_md(state, steps, threads)
     return {
         "n": state.n, "steps": steps, "threads": threads, "parallel": sim.parallel,
         "seconds": seconds, "prepare_s": t_prep,
@@ -189,4 +240,6 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0) -> di
         "peak_rss_mb": _status_mb("VmHWM"),
         "rss_before_mb": rss_base,
         "pairs_per_particle": len(sim.nlist.nbr) / state.n,
+        "sorted": sort,
+        "background_load": load.fraction,
     }

@@ -556,9 +556,9 @@ def local_cluster(workers: int | None = None, **kwargs):
     The variable is set in this process's environment for the cluster's lifetime (and restored
     afterwards): a spawned worker re-imports this process's main module, which may import numba
     before the nanny's own ``env`` is applied, so the worker must inherit it at spawn."""
+    distributed = _dask()
     import dask
 
-    distributed = _dask()
     n = workers or os.cpu_count() or 1
     saved = os.environ.get("NUMBA_NUM_THREADS")
     os.environ["NUMBA_NUM_THREADS"] = "1"

@@ -25,6 +25,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from granular_cli.moduli.fabric import contact_moments
+from granular_cli.errors import SimulationError
 from granular_cli.simulation import Simulation
 from granular_cli.stages import Stage, StageParams, StageResult
 from granular_cli.state import ContactLaw, State
@@ -141,6 +142,9 @@ def run(state, params: GenerateParams, ctx) -> StageResult:
         if p_lo <= P <= p_hi:  # a candidate: relax on the relative criterion alone
             res = sim.relax(ftol=params.ftol, max_iter=params.max_iter, ftol_abs=0.0)
             P = sim.observables()["P"]
+        if res.status == "nonfinite" or not math.isfinite(P):
+            raise SimulationError(f"generate: relaxation blew up in trial {trial + 1} at phi = {phi:.6g}",
+                                  cause="non-finite forces", step=trial + 1)
         sim.sync_history()
         done = p_lo <= P <= p_hi and res.converged
         for key, value in (("phi", phi), ("P", P), ("relax_iterations", res.iterations),
@@ -184,7 +188,7 @@ def run(state, params: GenerateParams, ctx) -> StageResult:
             trial + 1, lambda: StageResult(base, {k: np.asarray(v) for k, v in log.items()}),
             {"step": trial + 1, "phi_lo": phi_lo, "phi_hi": phi_hi or 0.0, "phi_step": step})
     if best is None:
-        raise RuntimeError(f"generate: no jammed state up to phi = {phi_lo:.4f} in {params.max_trials} trials")
+        raise SimulationError(f"generate: no jammed state up to phi = {phi_lo:.4f} in {params.max_trials} trials")
     final = best
     final.state.velocities[:] = 0.0
     final.state.angular_velocities[:] = 0.0

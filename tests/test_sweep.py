@@ -293,7 +293,7 @@ def test_failing_member_is_reported_and_does_not_stop_the_others(tmp_path, clien
     good, bad = "mu=0.5__seed=0", "phi_start=0.5__max_trials=1__seed=0"
     assert results[good]["status"] == "ok"
     assert results[bad]["status"] == "failed"
-    assert results[bad]["error"].startswith("RuntimeError: generate: no jammed state")
+    assert "generate: no jammed state" in results[bad]["error"]
     assert "Traceback" in (sweep.output / bad / "error.txt").read_text()
     for stem in STEMS:
         assert load_checkpoint(sweep.output / good / f"{stem}.h5").attrs["complete"]

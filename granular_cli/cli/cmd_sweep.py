@@ -128,6 +128,11 @@ def sweep(
                 RichSweepReporter() if is_tty() else LineSweepReporter())
     try:
         outcome = run_sweep(sw, workers=workers, scheduler=scheduler, reporter=reporter)
+    except KeyboardInterrupt:
+        reporter.close()
+        err_console.print(f"interrupted: run granmod sweep {sweep_file} again to resume the unfinished "
+                          f"members from their checkpoints", markup=False)
+        raise typer.Exit(130) from None
     finally:
         reporter.close()
     if outcome.collected is not None:

@@ -10,6 +10,8 @@ from . import cmd_bench  # noqa: F401,E402
 from . import cmd_io  # noqa: F401,E402
 from . import cmd_stability  # noqa: F401,E402
 from . import cmd_sweep  # noqa: F401,E402
+from . import cmd_accuracy  # noqa: F401,E402
+from . import cmd_report  # noqa: F401,E402
 
 
 def main():

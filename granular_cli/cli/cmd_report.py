@@ -1,0 +1,33 @@
+"""``granmod report``: the paper's figures and claims table from a run or an ensemble folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .. import report
+from .app import app, handle_errors
+
+
+@app.command("report")
+@handle_errors
+def report_cmd(
+    folder: Annotated[Path, typer.Argument(
+        help="Output folder of a run (<k>-<type>.h5 checkpoints), or a folder whose subfolders "
+             "are runs of the same protocol with different seeds (an ensemble).")],
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", help="Folder for the figures and report.md (default: <folder>/report).",
+        file_okay=False)] = None,
+    claims_doc: Annotated[Optional[Path], typer.Option(
+        "--claims-doc", help="Also write the claims table as a markdown document here "
+                             "(e.g. docs/claims.md).", dir_okay=False)] = None,
+):
+    """Figures 2-5 of Shaebani, Boberski & Wolf, P(alpha) and contact density against the gap
+    model, and report.md with the claims table, missing results and stage wall times."""
+    command = f"granmod report {folder}" + (f" --out {out}" if out is not None else "") + (
+        f" --claims-doc {claims_doc}" if claims_doc is not None else "")
+    written = report.write_report(folder, out, claims_doc, command=command)
+    for path in written:
+        typer.echo(f"wrote {path}")  # plain: paths must not be wrapped

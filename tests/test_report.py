@@ -1,0 +1,174 @@
+"""``granmod report``: figures, report.md with the claims table and missing results, ensembles.
+
+The runs are tiny (N = 60 frictionless-jammed bidisperse disks, a compression to eps_v = -0.02
+and a shear from it, each probed), so every claim that needs -eps_v >= 0.04 is "not measured" and
+the paper's branches at -0.04 and -0.09 are listed as missing: that is the partial-results case.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from conftest import GENERATE, experiment_toml
+
+from granular_cli.config import parse_experiment
+from granular_cli.pipeline import run_experiment
+from granular_cli.report import (FIGURES, Report, find_members, fit_line, mean_sem,
+                                 write_report)
+
+PROBE = {"type": "probe", "methods": ["fabric", "incremental", "hessian"]}
+STAGES = [GENERATE,
+          {"type": "compress", "eps_v": -0.02, "d_eps": 0.005, "snapshot_every": 2},
+          PROBE,
+          {"type": "shear", "source": 1, "gamma": 0.03, "d_gamma": 0.005, "snapshot_every": 2},
+          PROBE]
+CLAIM_ROWS = ("| 1a |", "| 1b |", "| 1c |", "| 2a |", "| 2b |", "| 2c |", "| 2d |", "| 3a |",
+              "| 4 |", "| 5a |", "| 6a |", "| 6b |", "| 6c |")
+
+
+def run_tiny(out, seed):
+    exp = parse_experiment(experiment_toml(out, STAGES, n=60, seed=seed))
+    run_experiment(exp, output=out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """A single run folder and an ensemble folder of two members with different seeds."""
+    base = tmp_path_factory.mktemp("report")
+    single = run_tiny(base / "single", seed=1)
+    ensemble = base / "ensemble"
+    run_tiny(ensemble / "seed1", seed=1)
+    run_tiny(ensemble / "seed2", seed=2)
+    return single, ensemble
+
+
+def test_single_run_writes_figures_and_report(runs, tmp_path):
+    single, _ = runs
+    out = tmp_path / "rep"
+    written = write_report(single, out)
+    for name in FIGURES:
+        for ext in ("png", "pdf"):
+            path = out / f"{name}.{ext}"
+            assert path in written and path.stat().st_size > 1000
+        assert (out / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = (out / "report.md").read_text()
+    for row in CLAIM_ROWS:
+        assert row in text, row
+    # the claims needing -eps_v >= 0.04 cannot be measured on a compression to -0.02
+    assert "not measured: the compression reaches -eps_v = 0.02 < 0.04" in text
+    missing = text.split("## Missing results")[1].split("## Figures")[0]
+    assert "the compression to eps_v = -0.04 (it reaches -eps_v = 0.02)" in missing
+    assert "the shear at eps_v = -0.09: its curves in Figs. 3-5 are missing" in missing
+    assert "the shear at eps_v = -0.04" in missing
+    assert "## Stage wall times" in text and "| 3 | shear |" in text
+    # the -0.02 shear is measured: claim 5 has numbers, not "not measured"
+    row5 = next(line for line in text.splitlines() if line.startswith("| 5a |"))
+    assert "initial slope" in row5 and "not measured" not in row5
+
+
+def test_partial_run_lists_the_stages_not_run(runs, tmp_path):
+    """Without the shear and its probe the report still draws Fig. 2 and says what is missing."""
+    single, _ = runs
+    part = tmp_path / "partial"
+    part.mkdir()
+    for name in ("0-generate.h5", "1-compress.h5", "2-probe.h5"):
+        shutil.copy(single / name, part / name)
+    rep = Report(part).compute()
+    written = rep.write(part / "report")
+    names = {p.name for p in written}
+    assert "fig2_compression_moduli.png" in names
+    assert "fig3_shear_stress.png" not in names  # no shear: nothing to draw
+    text = (part / "report" / "report.md").read_text()
+    assert "stage 3 (shear) has not run yet (no checkpoint)" in text
+    assert "stage 4 (probe) has not run yet (no checkpoint)" in text
+    assert "Not drawn (no data): fig3_shear_stress" in text
+
+
+def test_ensemble_mean_and_sem_equal_numpys(runs, tmp_path):
+    _, ensemble = runs
+    members, kind = find_members(ensemble)
+    assert kind == "ensemble" and [m.name for m in members] == ["seed1", "seed2"]
+    rep = Report(ensemble).compute()
+    got = rep.collect("compression", lambda r: r.compression,
+                      lambda b, r: {"P": b.series["P"], "z": b.series["z"]})
+    for key in ("P", "z"):
+        series = [r.compression.series[key] for r in rep.runs]
+        assert len(series[0]) == len(series[1])  # same protocol, same strain steps
+        stack = np.stack(series)
+        mean, sem = got[key]
+        np.testing.assert_allclose(mean, stack.mean(axis=0), rtol=1e-12, atol=0)
+        # two members: SEM = std(ddof=1)/sqrt(2), round-off only
+        np.testing.assert_allclose(sem, stack.std(axis=0, ddof=1) / np.sqrt(2), rtol=1e-12,
+                                   atol=1e-18)
+    assert np.any(got["P"][1] > 0)  # different seeds: real error bars
+    rep.write(tmp_path / "rep")
+    text = (tmp_path / "rep" / "report.md").read_text()
+    assert "ensemble of 2 runs: seed1, seed2" in text
+    assert "SEM over 2 members" in text
+
+
+def test_mean_sem_truncates_to_the_shortest():
+    a, b, c = np.arange(5.0), np.arange(4.0) * 2, np.array([1.0, np.nan, 3.0, 4.0])
+    mean, sem, count, truncated = mean_sem([a, b, c])
+    assert truncated
+    stack = np.stack([a[:4], b, c])
+    np.testing.assert_allclose(mean, np.nanmean(stack, axis=0))
+    np.testing.assert_allclose(count, [3, 2, 3, 3])
+    expected = np.nanstd(stack, axis=0, ddof=1) / np.sqrt(count)
+    np.testing.assert_allclose(sem, expected)
+    mean1, sem1, _, truncated1 = mean_sem([a])
+    assert not truncated1 and np.array_equal(mean1, a) and np.all(np.isnan(sem1))
+
+
+def test_fit_line_recovers_a_known_slope():
+    x = np.linspace(0.0, 1.5, 11)
+    f = fit_line(x, 0.37 * x - 0.012)
+    # exact data: only round-off separates the fit from the line
+    assert f.slope == pytest.approx(0.37, abs=1e-13)
+    assert f.intercept == pytest.approx(-0.012, abs=1e-13)
+    assert f.slope_se == pytest.approx(0.0, abs=1e-12) and f.r2 == pytest.approx(1.0)
+    g = fit_line(x, 2.5 * x, through_origin=True)
+    assert g.slope == pytest.approx(2.5, abs=1e-13) and g.intercept == 0.0
+    # symmetric noise about the line leaves the slope where it is
+    y = 0.2 * x + np.where(np.arange(11) % 2, 1e-3, -1e-3)
+    y[5] = 0.2 * x[5]
+    h = fit_line(x, y)
+    assert h.r2 < 1.0 and h.slope_se > 0
+    assert fit_line([1.0], [2.0]) is None and fit_line([1.0, 1.0], [1.0, 2.0]) is None
+
+
+def test_cli_report_and_claims_doc(cli, runs, tmp_path):
+    single, _ = runs
+    out, doc = tmp_path / "out", tmp_path / "docs" / "claims.md"
+    result = cli("report", single, "--out", out, "--claims-doc", doc)
+    assert result.exit_code == 0, result.output
+    assert f"wrote {out / 'report.md'}" in result.stdout
+    text = doc.read_text()
+    assert text.startswith("# The paper's claims against granmod's measurements")
+    assert f"granmod report {single} --out {out} --claims-doc {doc}" in text
+    for row in CLAIM_ROWS:
+        assert row in text
+
+
+def a_file(folder):
+    path = folder / "a.h5"
+    path.write_text("not a folder")
+    return path
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda p: p / "nowhere", "no such folder"),
+    (lambda p: p, "no checkpoints (<k>-<type>.h5) in it or in its subfolders"),
+    (a_file, "not a folder"),
+])
+def test_bad_input_is_one_line_exit_2(cli, tmp_path, make, message):
+    (tmp_path / "empty_sub").mkdir()  # a subfolder without checkpoints is no ensemble member
+    target = make(tmp_path)
+    result = cli("report", target)
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
+    assert "Traceback" not in result.output
