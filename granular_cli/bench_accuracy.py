@@ -1,17 +1,19 @@
 """Accuracy against run time (``granmod bench accuracy``, issue 6).
 
 One fixed packing (the quickstart's system and generate settings, N disks, seed 1; generated once
-and kept in ``<out>/n<N>/0-generate.h5``) and one fixed protocol: quasi-static compression to
+and kept in ``<out>/n<N>-seed<S>/0-generate.h5``) and one fixed protocol: quasi-static compression to
 ``eps_v = -0.02``, then shear at constant volume to ``gamma = 0.01`` (so that A is not zero),
 then the moduli E, G, A at the end state by method 2 (``incremental_moduli``) and method 3
 (``hessian_moduli``).
 
 The reference runs that protocol with tight settings (``REFERENCE``). Each setting that trades
-time for accuracy is then swept on its own, every other setting at its stage default
-(``DEFAULTS``), and compared with the reference::
+time for accuracy is then swept on its own, the other settings of its stage (path or probe) at
+their defaults (``DEFAULTS``) and those of the other stage at the reference's, so that the error
+is the one that setting buys, and compared with the reference::
 
     path settings  (ftol, step, dt_max): run the path from the packing, probe its end state with
-                   the default probe; time = the path (compress + shear)
+                   the reference probe (and, for the record, the default one); time = the path
+                   (compress + shear)
     probe settings (probe_delta, probe_ftol): probe the reference end state; time = method 2
     n:             generate + default path + default probe at each N; errors of the fabric
                    E/(z phi), G/(z phi) and of method 2's E, G against the largest N
@@ -35,7 +37,7 @@ import json
 import math
 import statistics
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -118,6 +120,11 @@ QUICK_SWEEP = {
     "n": [50, 100],
 }
 QUICK_N = 100
+# Seed 1 (the quickstart's) at N = 100 unjams on the reference path, whose relaxations then run to
+# max_iter (~50 s); seed 2's does not (the whole reference path takes ~0.3 s).
+QUICK_SEED = 2
+# A state whose P is below this (units of kn; the generated packing has ~1e-5) has unjammed.
+UNJAMMED_P = 1e-9
 REPLICATE_DT_MAX = (0.2, 0.5)
 QUICK_REPLICATE_DT_MAX = (0.2,)
 
@@ -139,14 +146,14 @@ def law_of_quickstart() -> ContactLaw:
 
 
 def packing(n: int, out: str | Path, seed: int = SEED) -> tuple[State, dict]:
-    """The generated packing of ``n`` disks: ``<out>/n<n>/0-generate.h5``, made by the stage
+    """The generated packing of ``n`` disks: ``<out>/n<n>-seed<seed>/0-generate.h5``, made by the stage
     loop (``run_experiment``) unless a checkpoint with the same config hash is already there.
     Returns (state, info) with the generate's wall time and whether it was reused."""
     from .checkpoint import load_checkpoint
     from .config import parse_experiment
     from .pipeline import Reporter, run_experiment
 
-    where = Path(out) / f"n{n}"
+    where = Path(out) / f"n{n}-seed{seed}"
 
     class _Skips(Reporter):
         skipped = False
@@ -176,6 +183,11 @@ class PathRun:
     compress: dict[str, np.ndarray]
     shear: dict[str, np.ndarray]
     unconverged: int  # path steps whose FIRE did not converge (max_iter or stalled)
+
+    @property
+    def min_P(self) -> float:
+        """The least P after the first step: below UNJAMMED_P the packing unjammed on the way."""
+        return float(min(np.min(self.compress["P"][1:]), np.min(self.shear["P"])))
 
 
 def run_protocol_path(state: State, law: ContactLaw, s: Settings) -> PathRun:
@@ -264,18 +276,6 @@ def summary_error(errors: dict) -> float:
 
 # -- the sweep ---------------------------------------------------------------------------------
 
-@dataclass
-class AccuracyRun:
-    n: int
-    quick: bool
-    out: Path
-    progress: Callable[[str], None] = print
-    law: ContactLaw = field(default_factory=law_of_quickstart)
-
-    def say(self, text: str):
-        self.progress(text)
-
-
 def _warm_up(state: State, law: ContactLaw):
     """Load (or compile) the kernels before anything is timed."""
     sim = Simulation(state.copy(), law)
@@ -334,19 +334,20 @@ def recommend(points: list[dict], floor: float, slack: float = 0.6) -> list[dict
     return out
 
 
-def run_accuracy(n: int = 400, quick: bool = False, out: str | Path = "bench/accuracy-run",
-                 progress: Callable[[str], None] | None = None) -> dict:
+def run_accuracy(n: int = 400, quick: bool = False, out: str | Path = "runs/bench-accuracy",
+                 seed: int | None = None, progress: Callable[[str], None] | None = None) -> dict:
     """Run the reference, the replicates and every sweep; write ``<out>/accuracy.json`` and
     ``<out>/accuracy.png``; return the result (the JSON's content)."""
     say = progress or (lambda text: None)
     n = QUICK_N if quick else n
+    seed = (QUICK_SEED if quick else SEED) if seed is None else seed
     sweep = QUICK_SWEEP if quick else FULL_SWEEP
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     law = law_of_quickstart()
     t_start = time.perf_counter()
 
-    state, pack = packing(n, out)
+    state, pack = packing(n, out, seed)
     say(f"packing n = {n}: {'reused' if pack['reused'] else 'generated'} {pack['path']} "
         f"(phi = {pack.get('phi_J', math.nan):.4f}, P = {pack.get('P', math.nan):.3g})")
     _warm_up(state, law)
@@ -357,7 +358,8 @@ def run_accuracy(n: int = 400, quick: bool = False, out: str | Path = "bench/acc
     ref = {"settings": REFERENCE.__dict__, "path_seconds": ref_run.seconds,
            "probe_seconds": ref_probe["seconds"], "m3_seconds": ref_probe["m3_seconds"],
            "M2": ref_probe["M2"], "M3": ref_probe["M3"], "probe_converged": ref_probe["probe_converged"],
-           "unconverged_steps": ref_run.unconverged, "path": _path_record(ref_run),
+           "unconverged_steps": ref_run.unconverged, "min_P": ref_run.min_P,
+           "unjammed": ref_run.min_P < UNJAMMED_P, "path": _path_record(ref_run),
            "end": _end_record(ref_run.sim)}
     ref["errors"] = {**moduli_errors(ref, ref), **path_errors(ref["path"], ref["path"])}
     ref["error"] = summary_error(ref["errors"])
@@ -365,24 +367,33 @@ def run_accuracy(n: int = 400, quick: bool = False, out: str | Path = "bench/acc
         f"{ref['M2']['G']:.5g}, A = {ref['M2']['A']:.5g}; M3 E = {ref['M3']['E']:.5g}, "
         f"G = {ref['M3']['G']:.5g}, A = {ref['M3']['A']:.5g}")
 
-    def path_point(parameter: str, value, s: Settings, probe_settings: Settings) -> dict:
+    def path_point(parameter: str, value, s: Settings) -> dict:
+        """The path with ``s``; its end state probed with the reference probe (the errors: what
+        the path setting buys) and with the default one (``*_default_probe``: what a run with
+        every other setting at its default gets)."""
         try:
             run = run_protocol_path(state, law, s)
         except SimulationError as exc:
             return _failed(parameter, value, s, exc)
-        pr = probe(run.sim.state, law, probe_settings)
-        rec = {"M2": pr["M2"], "M3": pr["M3"]}
-        errors = {**moduli_errors(rec, ref), **path_errors(_path_record(run), ref["path"])}
+        exact = probe(run.sim.state, law, REFERENCE)
+        usual = probe(run.sim.state, law, DEFAULTS)
+        path = path_errors(_path_record(run), ref["path"])
+        errors = {**moduli_errors(exact, ref), **path}
+        with_default = {**moduli_errors(usual, ref), **path}
         return _point(parameter, value, s, run.seconds, errors,
-                      {"M2": pr["M2"], "M3": pr["M3"], "end": _end_record(run.sim),
-                       "unconverged_steps": run.unconverged, "probe_converged": pr["probe_converged"],
-                       "probe_seconds": pr["seconds"]})
+                      {"M2": exact["M2"], "M3": exact["M3"], "M2_default_probe": usual["M2"],
+                       "errors_default_probe": with_default,
+                       "error_default_probe": summary_error(with_default),
+                       "probe_seconds_default": usual["seconds"],
+                       "end": _end_record(run.sim), "unconverged_steps": run.unconverged,
+                       "min_P": run.min_P, "unjammed": run.min_P < UNJAMMED_P,
+                       "probe_converged": exact["probe_converged"]})
 
     # -- replicates: the reference with another dt_max ----------------------------------------
     replicates = []
     for dt_max in (QUICK_REPLICATE_DT_MAX if quick else REPLICATE_DT_MAX):
         s = REFERENCE.replace(dt_max=dt_max)
-        rep = path_point("dt_max", dt_max, s, s)
+        rep = path_point("dt_max", dt_max, s)
         rep["default"] = False
         replicates.append(rep)
         say(f"replicate (reference, dt_max = {dt_max:g}): {_describe(rep)}")
@@ -396,7 +407,7 @@ def run_accuracy(n: int = 400, quick: bool = False, out: str | Path = "bench/acc
         for value in sweep[parameter]:
             s = DEFAULTS.replace(**{parameter: value})
             if s not in cache:
-                cache[s] = path_point(parameter, value, s, DEFAULTS)
+                cache[s] = path_point(parameter, value, s)
             p = dict(cache[s], parameter=parameter, value=value,
                      default=getattr(DEFAULTS, parameter) == value)
             points.append(p)
@@ -415,13 +426,14 @@ def run_accuracy(n: int = 400, quick: bool = False, out: str | Path = "bench/acc
             say(f"{parameter} = {value:g}: {_describe(p)}")
 
     # -- the defaults as a whole ---------------------------------------------------------------
-    default_point = next(p for p in points if p["parameter"] == "ftol" and p["default"])
+    default_point = next((p for p in points if p["parameter"] == "ftol" and p["default"]
+                          and p["status"] == "ok"), None)
 
     # -- N: finite-size error ------------------------------------------------------------------
     sizes = []
     for n_k in sweep["n"]:
         t0 = time.perf_counter()
-        st, info = packing(n_k, out)
+        st, info = packing(n_k, out, seed)
         gen_seconds = info["generate_seconds"] if info["reused"] else time.perf_counter() - t0
         try:
             run = run_protocol_path(st, law, DEFAULTS)
@@ -435,7 +447,8 @@ def run_accuracy(n: int = 400, quick: bool = False, out: str | Path = "bench/acc
                       "path_seconds": run.seconds, "probe_seconds": pr["seconds"],
                       "seconds": gen_seconds + run.seconds + pr["seconds"],
                       "M2": pr["M2"], "M3": pr["M3"], "end": _end_record(run.sim),
-                      "unconverged_steps": run.unconverged})
+                      "unconverged_steps": run.unconverged, "min_P": run.min_P,
+                      "unjammed": run.min_P < UNJAMMED_P})
         say(f"n = {n_k}: generate {gen_seconds:.2f} s{' (reused)' if info['reused'] else ''}, "
             f"path {run.seconds:.2f} s, probe {pr['seconds']:.2f} s")
     _size_errors(sizes)
@@ -452,12 +465,17 @@ def run_accuracy(n: int = 400, quick: bool = False, out: str | Path = "bench/acc
              for p in points + sizes if p.get("on_front")]
     defaults_on_front = {p["parameter"]: bool(p["on_front"]) for p in points if p["default"]}
     result = {
-        "n": n, "quick": quick, "seed": SEED, "out": str(out),
+        "n": n, "quick": quick, "seed": seed, "out": str(out),
         "protocol": {"eps_v": EPS_V, "gamma": GAMMA, "law": {"kn": law.kn, "kt": law.kt, "mu": law.mu},
                      "packing": pack},
         "defaults": DEFAULTS.__dict__, "reference": ref,
         "replicates": replicates, "floor": floor,
-        "defaults_point": {k: default_point[k] for k in ("seconds", "error", "errors", "M2", "M3")},
+        # every setting at its default: the default path with the default probe
+        "defaults_point": None if default_point is None else {
+            "seconds": default_point["seconds"] + default_point["probe_seconds_default"],
+            "error": default_point["error_default_probe"],
+            "errors": default_point["errors_default_probe"],
+            "M2": default_point["M2_default_probe"], "M3": default_point["M3"]},
         "points": points, "sizes": sizes, "pareto": front, "defaults_on_front": defaults_on_front,
         "recommendations": recommend(points, floor),
         "error_definition": "max relative error of E, G, A (method 2) and of P along the path",

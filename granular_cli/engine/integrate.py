@@ -33,15 +33,6 @@ import numpy as np
 from ._config import (JIT, JIT_PARALLEL, PARALLEL_CHUNKS, STATUS_CONVERGED, STATUS_DONE,
                       STATUS_MAX_ITER, STATUS_NONFINITE, STATUS_REBUILD, STATUS_STALLED, njit)
 from .forces import _forces_parallel, _forces_serial, _pair_forces_parallel, _pair_meff
-from .neighbors import _max_nonaffine_displacement
-
-
-@njit(**JIT)
-def _stale(x, x0, box, box0, reach, skin):
-    lam_x = box[0] / box0[0]
-    lam_y = box[1] / box0[1]
-    d = _max_nonaffine_displacement(x, x0, lam_x, lam_y)
-    return 2.0 * d + reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0)) >= skin
 
 
 @njit(**JIT)
