@@ -312,25 +312,51 @@ def pareto_front(points: list[dict]) -> list[int]:
     return front
 
 
-def recommend(points: list[dict], floor: float, slack: float = 0.6) -> list[dict]:
-    """For each swept parameter whose default is off its group's front: the value of that
-    parameter that is at least as accurate (errors below ``floor`` count as equal) in at most
-    ``slack`` of the default's time, or failing that the fastest one as accurate."""
+# Wall times within this factor of the default's count as no slower (the timing noise of runs of
+# ~0.02-1 s on a shared machine); a value is "clearly" better at half the error or 60% of the time.
+TIME_NOISE = 1.1
+CLEARLY_TIME = 0.6
+CLEARLY_ERROR = 0.5
+# A sweep whose errors all lie within this factor of each other does not see its own parameter:
+# another setting sets the error.
+INSENSITIVE = 1.2
+
+
+def recommend(points: list[dict], floors: dict[str, float]) -> list[dict]:
+    """For each swept parameter whose default is off its group's front, a better value if there
+    is one. Errors below the group's reproducibility floor count as equal to it. Among the values
+    no slower than the default (``TIME_NOISE``) and at least as accurate, the most accurate one if
+    it halves the error, otherwise the fastest one as accurate. ``clearly`` says whether it halves
+    the error or takes at most ``CLEARLY_TIME`` of the time; ``insensitive`` that the whole sweep
+    gives the same error (within ``INSENSITIVE``), so that the error is another setting's."""
     out = []
     for parameter in (*PATH_PARAMETERS, *PROBE_PARAMETERS):
         rows = [p for p in points if p["parameter"] == parameter and p["error"] is not None]
         default = next((p for p in rows if p["default"]), None)
         if default is None or default.get("on_front"):
             continue
-        e0 = max(default["error"], floor)
-        better = [p for p in rows if max(p["error"], floor) <= e0 and p["seconds"] < default["seconds"]]
-        if not better:
+        floor = floors.get(default.get("group", ""), 0.0)
+
+        def err(p):
+            return max(p["error"], floor)
+
+        e0, t0 = err(default), default["seconds"]
+        as_good = [p for p in rows if p is not default and err(p) <= e0]
+        accurate = [p for p in as_good if p["seconds"] <= TIME_NOISE * t0 and err(p) <= CLEARLY_ERROR * e0]
+        faster = [p for p in as_good if p["seconds"] < t0]
+        if accurate:
+            best = min(accurate, key=err)
+        elif faster:
+            best = min(faster, key=lambda p: p["seconds"])
+        else:
             continue
-        best = min(better, key=lambda p: p["seconds"])
+        errors = [err(p) for p in rows]
         out.append({"parameter": parameter, "default": default["value"], "recommended": best["value"],
-                    "default_seconds": default["seconds"], "seconds": best["seconds"],
+                    "default_seconds": t0, "seconds": best["seconds"],
                     "default_error": default["error"], "error": best["error"],
-                    "clearly": best["seconds"] <= slack * default["seconds"]})
+                    "clearly": (err(best) <= CLEARLY_ERROR * e0
+                                or best["seconds"] <= CLEARLY_TIME * t0),
+                    "insensitive": max(errors) <= INSENSITIVE * min(errors)})
     return out
 
 
@@ -477,7 +503,7 @@ def run_accuracy(n: int = 400, quick: bool = False, out: str | Path = "runs/benc
             "errors": default_point["errors_default_probe"],
             "M2": default_point["M2_default_probe"], "M3": default_point["M3"]},
         "points": points, "sizes": sizes, "pareto": front, "defaults_on_front": defaults_on_front,
-        "recommendations": recommend(points, floor),
+        "recommendations": recommend(points, {"path": floor, "probe": 0.0}),
         "error_definition": "max relative error of E, G, A (method 2) and of P along the path",
         "seconds_total": time.perf_counter() - t_start,
     }
@@ -494,10 +520,9 @@ def _size_errors(sizes: list[dict]):
         return
     big = max(ok, key=lambda s: s["value"])
     for s in ok:
-        e = {"fabric_E_per_zphi": relative_error(s["end"]["fabric_E_per_zphi"], big["end"]["fabric_E_per_zphi"]),
-             "fabric_G_per_zphi": relative_error(s["end"]["fabric_G_per_zphi"], big["end"]["fabric_G_per_zphi"]),
-             "E": relative_error(s["M2"]["E"], big["M2"]["E"]),
-             "G": relative_error(s["M2"]["G"], big["M2"]["G"])}
+        e = {k: relative_error(s["end"][k], big["end"][k])
+             for k in ("fabric_E_per_zphi", "fabric_G_per_zphi")}
+        e.update({k: relative_error(s["M2"][k], big["M2"][k]) for k in ("E", "G")})
         s["errors"] = e
         s["error"] = max(e.values()) if s is not big else None  # the largest N is the reference
         s["reference_n"] = big["value"]

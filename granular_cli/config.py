@@ -200,12 +200,15 @@ def validate_experiment(data: dict[str, Any], text: str, path: str) -> Experimen
     return Experiment(model, text, path)
 
 
-def load_experiment(path: str | Path) -> Experiment:
-    p = Path(path)
+def read_input_file(path: str | Path) -> str:
+    """The text of a TOML input file, or a one-line ConfigError naming it."""
     try:
-        text = p.read_text()
+        return Path(path).read_text()
     except FileNotFoundError:
         raise ConfigError([f"{path}: no such file"]) from None
     except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
         raise ConfigError([f"{path}: cannot read: {exc.__class__.__name__}"]) from None
-    return parse_experiment(text, str(path))
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    return parse_experiment(read_input_file(path), str(path))

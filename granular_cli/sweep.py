@@ -47,7 +47,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from . import __version__
-from .config import Experiment, parse_experiment
+from .config import Experiment, parse_experiment, read_input_file
 from .errors import CheckpointError, ConfigError, InputError
 
 COLLECTED_FORMAT = "granmod-sweep-collected"
@@ -371,14 +371,7 @@ def parse_sweep(text: str, path: str | Path = "<string>", cwd: str | Path | None
 
 
 def load_sweep(path: str | Path) -> Sweep:
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ConfigError([f"{path}: no such file"]) from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
-        raise ConfigError([f"{path}: cannot read: {exc.__class__.__name__}"]) from None
-    return parse_sweep(text, p)
+    return parse_sweep(read_input_file(path), Path(path))
 
 
 def _member_header(member: Member, sweep_path: Path, base_path: Path) -> str:

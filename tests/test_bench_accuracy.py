@@ -88,8 +88,8 @@ def test_packing_is_generated_once_and_reused(tmp_path):
 
 def test_packing_settings_are_the_quickstarts():
     quickstart = tomllib.loads((REPO / "examples" / "quickstart.toml").read_text())
-    ours = tomllib.loads(ba.PACKING_TOML.format(n=quickstart["system"]["n"], seed=quickstart["system"]["seed"],
-                                                output="x"))
+    system = quickstart["system"]
+    ours = tomllib.loads(ba.PACKING_TOML.format(n=system["n"], seed=system["seed"], output="x"))
     assert ours["system"] == quickstart["system"]
     assert ours["contact"] == quickstart["contact"]
     generate = [s for s in quickstart["stages"] if s["type"] == "generate"]
@@ -118,3 +118,20 @@ def test_pareto_front_keeps_the_undominated_points():
 def test_bad_arguments_exit_2(tmp_path):
     res = runner.invoke(app, ["bench", "accuracy", "--n", "5", "--out", str(tmp_path)])
     assert res.exit_code == 2
+
+
+def test_recommend_prefers_a_much_more_accurate_value_at_no_extra_cost():
+    def pt(value, seconds, error, default=False):
+        return {"parameter": "probe_delta", "value": value, "seconds": seconds, "error": error,
+                "default": default, "group": "probe", "on_front": not default}
+
+    pts = [pt(1e-3, 0.03, 0.5), pt(1e-4, 0.03, 0.2, default=True), pt(1e-5, 0.03, 1e-5),
+           pt(1e-6, 0.02, 0.05)]
+    (rec,) = ba.recommend(pts, {"probe": 0.0})
+    assert rec["recommended"] == 1e-5 and rec["clearly"] and not rec["insensitive"]
+    # below the floor, errors are equal: then only a faster value is worth recommending
+    pts = [pt(1e-4, 1.0, 0.04, default=True), pt(1e-5, 0.5, 0.01), pt(1e-6, 2.0, 0.001)]
+    for p in pts:
+        p["group"] = "path"
+    (rec,) = ba.recommend(pts, {"path": 0.05})
+    assert rec["recommended"] == 1e-5 and rec["insensitive"]

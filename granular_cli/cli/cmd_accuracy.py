@@ -113,7 +113,9 @@ def render(res: dict):
     for rec in res["recommendations"]:
         say(f"recommend {rec['parameter']} = {rec['recommended']:g} instead of {rec['default']:g}: "
              f"error {_g(rec['error'])} vs {_g(rec['default_error'])} in {rec['seconds']:.3g} s "
-             f"vs {rec['default_seconds']:.3g} s" + ("" if rec["clearly"] else " (marginal)"))
+             f"vs {rec['default_seconds']:.3g} s" + ("" if rec["clearly"] else " (marginal)")
+            + (" (the whole sweep has the same error: another setting sets it)"
+               if rec["insensitive"] else ""))
     say(f"wrote {Path(res['out']) / 'accuracy.json'} and {Path(res['out']) / 'accuracy.png'} "
          f"({res['seconds_total']:.0f} s in all)")
 
