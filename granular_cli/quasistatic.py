@@ -145,6 +145,9 @@ def run_path(sim: Simulation, targets: np.ndarray, ctx, *, ftol: float, max_iter
         if k + 1 in wanted:
             sim.sync_history()
             snapshots[f"{k + 1:06d}"] = sim.state.copy()
+        if rec["P"] < 1e-9 * sim.law.kn < series.data["P"][-2]:  # tell the user: P(eps) jumps
+            ctx.message(f"the packing unjammed at step {k + 1} (eps_v = {rec['eps_v']:.5g}, "
+                        f"gamma = {rec['gamma']:.5g}): P ~ 0 after relaxation")
         ctx.report(k + 1, total, eps_v=rec["eps_v"], gamma=rec["gamma"], P=rec["P"],
                    max_force=rec["max_force"])
 

@@ -9,6 +9,7 @@ from pydantic import Field
 
 from granular_cli.checkpoint import load_checkpoint
 from granular_cli.conventions import strain_from_box
+from granular_cli.moduli.incremental import DEFAULT_DELTA
 from granular_cli.moduli.probe import METHODS, probe_state
 from granular_cli.pipeline import snapshot_from_dict
 from granular_cli.stages import Stage, StageParams, StageResult
@@ -19,7 +20,7 @@ class ProbeParams(StageParams):
     methods: list[Literal[tuple(METHODS)]] = Field(default_factory=lambda: ["fabric", "incremental"],
                                                    min_length=1)
     mode: Literal["deps", "dgamma", "both"] = "both"
-    delta: float = Field(1e-4, gt=0, lt=0.01, description="strain increment of the incremental tests")
+    delta: float = Field(DEFAULT_DELTA, gt=0, lt=0.01, description="strain increment of the incremental tests")
     ftol: float = Field(1e-8, gt=0, lt=1, description="FIRE tolerance of the incremental tests")
     every: int = Field(1, ge=1, description="probe every k-th snapshot of the previous stage")
     at: list[float] = Field(default_factory=list,

@@ -251,12 +251,10 @@ def _gather(radii, pair_f, inc_start, inc_entries, frictional, force, torque):
         for u in range(np.uint64(inc_start[k]), np.uint64(inc_start[k + 1])):
             e = np.uint64(inc_entries[u])
             p = e >> np.uint64(1)
-            if e & np.uint64(1):
-                fx -= pair_f[p, 0]
-                fy -= pair_f[p, 1]
-            else:
-                fx += pair_f[p, 0]
-                fy += pair_f[p, 1]
+            # -1 as j: x + (-1) f is x - f exactly, and no branch to mispredict
+            sg = 1.0 - 2.0 * np.float64(e & np.uint64(1))
+            fx += sg * pair_f[p, 0]
+            fy += sg * pair_f[p, 1]
             tq += ak * pair_f[p, 2]
         force[k, 0] = fx
         force[k, 1] = fy

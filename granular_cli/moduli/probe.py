@@ -6,7 +6,7 @@ from ..simulation import Simulation
 from ..state import ContactLaw, State
 from .fabric import fabric_moduli
 from .hessian import hessian_moduli
-from .incremental import incremental_moduli
+from .incremental import DEFAULT_DELTA, incremental_moduli
 
 
 def _fabric(state, law, mode, delta, ftol, threads):
@@ -30,7 +30,7 @@ def _hessian(state, law, mode, delta, ftol, threads):
 METHODS = {"fabric": _fabric, "incremental": _incremental, "hessian": _hessian}
 
 
-def probe_state(state: State, law: ContactLaw, methods, mode: str = "both", delta: float = 1e-4,
+def probe_state(state: State, law: ContactLaw, methods, mode: str = "both", delta: float = DEFAULT_DELTA,
                 ftol: float = 1e-8, threads: int = 1) -> dict[str, float]:
     """``{method}_{E,G,A,A_prime,...}`` for each method, plus z, phi, eps_v, gamma, P, tau."""
     sim = Simulation(state.copy(), law)
