@@ -13,6 +13,8 @@ from . import cmd_sweep  # noqa: F401,E402
 from . import cmd_accuracy  # noqa: F401,E402
 from . import cmd_report  # noqa: F401,E402
 
+from . import cmd_skip  # noqa: F401,E402
+
 
 def main():
     app()

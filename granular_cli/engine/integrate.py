@@ -33,6 +33,7 @@ import numpy as np
 from ._config import (JIT, JIT_PARALLEL, PARALLEL_CHUNKS, STATUS_CONVERGED, STATUS_DONE,
                       STATUS_MAX_ITER, STATUS_NONFINITE, STATUS_REBUILD, STATUS_STALLED, njit)
 from .forces import _forces_parallel, _forces_serial, _pair_forces_parallel, _pair_meff
+from .neighbors import _cell_order, _storage_list
 
 
 @njit(**JIT)
@@ -250,16 +251,12 @@ def _md_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, 
 
 
 @njit(**JIT)
-def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii, box,
-            row_start, nbr, shift, spring, disp, dtheta, x0, box0, reach, skin, law, frictional,
-            damped, parallel, inc_start, inc_entries, pair_f, flags):
-    """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done)."""
+def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii, box,
+             row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, affine, skin, meff,
+             law, frictional, damped, parallel, inc_start, inc_entries, pair_f, flags):
+    """The steps of ``_md_run`` on the arrays given (the state's, or copies in storage order)."""
     n = x.shape[0]
     done = 0
-    lam_x = box[0] / box0[0]
-    lam_y = box[1] / box0[1]
-    affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
-    meff = _reduced_masses(mass, row_start, nbr, damped)
     acc = np.empty((n, 2))
     alpha = np.empty(n if frictional else 0)
     # chunks of the parallel pass (a constant: numba.get_num_threads() would make this uncacheable)
@@ -304,6 +301,69 @@ def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inerti
                 if frictional:
                     dtheta[i] = dt * w[i]
             return STATUS_REBUILD, done
+
+
+@njit(**JIT)
+def _md_run_ordered(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii,
+                    box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, affine,
+                    reach, skin, law, frictional, damped, inc_start, inc_entries, pair_f, flags):
+    """``_md_loop`` in parallel on copies of the state and the list in cell order.
+
+    Each thread then works on a band of space: its particles' partners are mostly its own, so
+    the pair pass rarely reads what the other thread has just written, and no cache line is
+    written by two threads. Pairs are evaluated from the same numbers and summed per particle
+    in the canonical order, so the results are those of the serial kernel, bit for bit.
+    """
+    consumed = flags[1] == 0  # the first evaluation will use up the pending slips
+    order = _cell_order(x, box, reach)
+    meff = _reduced_masses(mass, row_start, nbr, damped)
+    row_s, nbr_s, shift_s, spring_s, meff_s, pmap, inc_start_s, inc_s = _storage_list(
+        order, row_start, nbr, shift, spring, meff, inc_start, inc_entries)
+    xs, vs, ws, fs, ts = x[order], v[order], w[order], force[order], torque[order]
+    status, done = _md_loop(nsteps, dt, background_damping, xs, vs, ws, fs, ts, mass[order],
+                            inertia[order], radii[order], box, row_s, nbr_s, shift_s, spring_s,
+                            disp[order], dtheta[order], x0[order], lam_x, lam_y, affine, skin,
+                            meff_s, law, frictional, damped, True, inc_start_s, inc_s, pair_f,
+                            flags)
+    for q in range(order.shape[0]):
+        i = order[q]
+        x[i, 0], x[i, 1] = xs[q, 0], xs[q, 1]
+        v[i, 0], v[i, 1] = vs[q, 0], vs[q, 1]
+        force[i, 0], force[i, 1] = fs[q, 0], fs[q, 1]
+        w[i] = ws[q]
+        torque[i] = ts[q]
+    if frictional:
+        for p in range(nbr.shape[0]):
+            spring[p] = spring_s[pmap[p]]
+    # the slips left for the next call, as _md_loop leaves them: dt v on REBUILD, else none
+    if status == STATUS_REBUILD or consumed:
+        rebuild = status == STATUS_REBUILD
+        for i in range(x.shape[0]):
+            disp[i, 0] = dt * v[i, 0] if rebuild else 0.0
+            disp[i, 1] = dt * v[i, 1] if rebuild else 0.0
+            if frictional:
+                dtheta[i] = dt * w[i] if rebuild else 0.0
+    return status, done
+
+
+@njit(**JIT)
+def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii, box,
+            row_start, nbr, shift, spring, disp, dtheta, x0, box0, reach, skin, law, frictional,
+            damped, parallel, inc_start, inc_entries, pair_f, flags):
+    """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done)."""
+    lam_x = box[0] / box0[0]
+    lam_y = box[1] / box0[1]
+    affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
+    if pair_f is not None:
+        if parallel:
+            return _md_run_ordered(nsteps, dt, background_damping, x, v, w, force, torque, mass,
+                                   inertia, radii, box, row_start, nbr, shift, spring, disp,
+                                   dtheta, x0, lam_x, lam_y, affine, reach, skin, law, frictional,
+                                   damped, inc_start, inc_entries, pair_f, flags)
+    meff = _reduced_masses(mass, row_start, nbr, damped)
+    return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii,
+                    box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, affine,
+                    skin, meff, law, frictional, damped, False, None, None, None, flags)
 
 
 @njit(**JIT)

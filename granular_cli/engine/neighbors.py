@@ -210,6 +210,82 @@ def _carry_springs(old_start, old_nbr, old_shift, old_spring, new_start, new_nbr
 
 
 @njit(**JIT)
+def _cell_order(x, box, cell):
+    """The particles in cell order (``order [n]``, slot -> particle): rows of cells at least
+    ``cell`` wide, every other row reversed, so that consecutive slots are near in space."""
+    n = x.shape[0]
+    lx, ly = box[0], box[1]
+    ncx = max(int(lx // cell), 1)
+    ncy = max(int(ly // cell), 1)
+    key = np.empty(n, np.int64)
+    for i in range(n):
+        xw = x[i, 0] - lx * np.floor(x[i, 0] / lx)
+        yw = x[i, 1] - ly * np.floor(x[i, 1] / ly)
+        cx = min(max(int(xw / lx * ncx), 0), ncx - 1)
+        cy = min(max(int(yw / ly * ncy), 0), ncy - 1)
+        if cy % 2 == 1:
+            cx = ncx - 1 - cx
+        key[i] = cy * ncx + cx
+    start = np.zeros(ncx * ncy + 1, np.int64)
+    for i in range(n):
+        start[key[i] + 1] += 1
+    for c in range(ncx * ncy):
+        start[c + 1] += start[c]
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        order[start[key[i]]] = i
+        start[key[i]] += 1
+    return order
+
+
+@njit(**JIT)
+def _storage_list(order, row_start, nbr, shift, spring, meff, inc_start, inc_entries):
+    """The list in the storage order ``order`` (slot q holds particle ``order[q]``): rows by
+    slot, partners as slots; ``spring``, ``meff`` follow their entries (each may be empty).
+    The incidence keeps every particle's entries in the canonical order (ascending canonical
+    entry), renumbered, so sums over it are the same sums. ``pmap[p]`` is the new place of
+    canonical entry p."""
+    n = order.shape[0]
+    m = nbr.shape[0]
+    pos = np.empty(n, np.int64)
+    for q in range(n):
+        pos[order[q]] = q
+    row_s = np.empty(n + 1, np.int64)
+    row_s[0] = 0
+    pmap = np.empty(m, np.int64)
+    nbr_s = np.empty(m, np.uint32)
+    shift_s = np.empty((m, 2), np.int32)
+    spring_s = np.empty(spring.shape[0])
+    meff_s = np.empty(meff.shape[0])
+    for q in range(n):
+        i = order[q]
+        ps = row_s[q]
+        for p in range(row_start[i], row_start[i + 1]):
+            pmap[p] = ps
+            nbr_s[ps] = pos[nbr[p]]
+            shift_s[ps, 0] = shift[p, 0]
+            shift_s[ps, 1] = shift[p, 1]
+            if spring.shape[0] == m:
+                spring_s[ps] = spring[p]
+            if meff.shape[0] == m:
+                meff_s[ps] = meff[p]
+            ps += 1
+        row_s[q + 1] = ps
+    inc_start_s = np.empty(n + 1, np.int64)
+    inc_start_s[0] = 0
+    inc_s = np.empty(inc_entries.shape[0], np.int64)
+    for q in range(n):
+        k = order[q]
+        u_s = inc_start_s[q]
+        for u in range(inc_start[k], inc_start[k + 1]):
+            e = inc_entries[u]
+            inc_s[u_s] = 2 * pmap[e >> 1] + (e & 1)
+            u_s += 1
+        inc_start_s[q + 1] = u_s
+    return row_s, nbr_s, shift_s, spring_s, meff_s, pmap, inc_start_s, inc_s
+
+
+@njit(**JIT)
 def _max_nonaffine_displacement(x, x0, lam_x, lam_y):
     """Largest |x_i - lam * x0_i|: displacement since the build beyond the affine box stretch."""
     d2max = 0.0
