@@ -49,8 +49,11 @@ def _pair_force(dx, dy, r2, rs, m_eff, dvx, dvy, rwi, rwj, dux, duy, rthi, rthj,
 
 
 @njit(**JIT)
-def _pair_meff(mass, row_start, nbr):
-    """Reduced mass ``m_i m_j / (m_i + m_j)`` of every list entry, once per list."""
+def _pair_meff(mass, row_start, nbr, damped):
+    """Reduced mass ``m_i m_j / (m_i + m_j)`` of every list entry, once per list; empty when
+    the law is not ``damped`` (only the viscous terms use it)."""
+    if not damped:
+        return np.empty(0)
     meff = np.empty(nbr.shape[0])
     for i in range(row_start.shape[0] - 1):
         mi = mass[i]

@@ -22,9 +22,14 @@ opening half kick of the next and the drift are one pass over the particles, wit
 and the largest displacement since the list build is taken in the same pass. Within a call the
 slips are ``dt v``, read from the velocities (the force kernels take ``c = dt``); ``disp`` is
 written only when the kernel returns with forces pending. The reduced masses of the list
-entries are computed once per call. With ``parallel`` the pairs are evaluated in parallel and
-the per-particle gather of their forces is fused with the kicks and the drift. A non-finite
-velocity stops the run at the end of the pass in which it appeared.
+entries are computed once per call. A non-finite velocity stops the run at the end of the pass
+in which it appeared.
+
+With ``parallel``  the kernel first copies the state and the list into
+cell order, so that each thread works on a band of space; the pairs are evaluated in parallel
+into per-pair buffers and the per-particle gather of their forces (in the canonical pair order,
+hence bitwise the serial sums) is fused with the kicks and the drift. The copies go back when
+the kernel returns, once per list build.
 """
 
 import numba
@@ -37,39 +42,29 @@ from .neighbors import _cell_order, _storage_list
 
 
 @njit(**JIT)
-def _reduced_masses(mass, row_start, nbr, damped):
-    """``_pair_meff`` when the law is damped (only the viscous terms use it), else empty."""
-    if damped:
-        return _pair_meff(mass, row_start, nbr)
-    return np.empty(0)
-
-
-@njit(**JIT)
-def _eval(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c, law,
+def _eval(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp, dtheta, law,
           frictional, damped, force, torque, parallel, inc_start, inc_entries, pair_f):
-    """Forces from the current state, the springs advancing by the slips ``c du``, ``c dth``.
+    """Forces from the current state, consuming the accumulated displacements.
 
     The parallel kernels are only reachable with a ``pair_f`` array: called with ``None`` for the
-    parallel work arrays, numba prunes that branch and never compiles them (a third of a cold
-    compile).
+    parallel work arrays, numba prunes that branch and never compiles them.
     """
     kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
+    nc, fn_sum = 0, 0.0
     if pair_f is not None:
         if parallel:
-            return _forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
-                                    dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
-                                    force, torque, inc_start, inc_entries, pair_f)
-    return _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
-                          kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)
-
-
-@njit(**JIT)
-def _eval_pending(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp, dtheta, law,
-                  frictional, damped, force, torque, parallel, inc_start, inc_entries, pair_f):
-    """Forces from the current state, consuming the accumulated displacements."""
-    nc, fn_sum = _eval(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp, dtheta,
-                       1.0, law, frictional, damped, force, torque, parallel, inc_start,
-                       inc_entries, pair_f)
+            nc, fn_sum = _forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift,
+                                          spring, disp, dtheta, 1.0, kn, kt, mu, gamma_n,
+                                          gamma_t, frictional, damped, force, torque, inc_start,
+                                          inc_entries, pair_f)
+        else:
+            nc, fn_sum = _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring,
+                                        disp, dtheta, 1.0, kn, kt, mu, gamma_n, gamma_t,
+                                        frictional, damped, force, torque)
+    else:
+        nc, fn_sum = _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring,
+                                    disp, dtheta, 1.0, kn, kt, mu, gamma_n, gamma_t, frictional,
+                                    damped, force, torque)
     disp[:, :] = 0.0
     if frictional:
         dtheta[:] = 0.0
@@ -211,56 +206,21 @@ def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam
 
 
 @njit(**JIT)
-def _md_forces(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c, law,
-               frictional, damped, force, torque, parallel, pair_f):
-    """The pair loop of one velocity-Verlet step: into ``force``, ``torque`` (serial) or into
-    ``pair_f``, gathered by ``_md_advance`` (parallel; pruned when ``pair_f`` is None)."""
-    kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
-    if pair_f is not None:
-        if parallel:
-            _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
-                                  dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
-                                  pair_f, np.empty(0, np.int64), np.empty(0))
-            return
-    _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c, kn, kt,
-                   mu, gamma_n, gamma_t, frictional, damped, force, torque)
-
-
-@njit(**JIT)
-def _md_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, dt, damping,
-                gather, closing, drift, frictional, parallel, inc_start, inc_entries, pair_f,
-                acc, alpha, chunk_out):
-    """Kicks and drift (``_advance_serial``, or ``_gather_advance`` in parallel): returns
-    (finite sum, largest squared displacement)."""
-    if pair_f is not None:
-        if parallel:
-            finite = 0.0
-            d2max = 0.0
-            if gather or closing or drift:
-                _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y,
-                                dt, damping, gather, closing, drift, frictional, pair_f,
-                                inc_start, inc_entries, acc, alpha, chunk_out)
-                for k in range(chunk_out.shape[0]):
-                    finite += chunk_out[k, 0]
-                    d2max = max(d2max, chunk_out[k, 1])
-            return finite, d2max
-    if closing or drift:
-        return _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x, lam_y, dt,
-                               damping, closing, drift, frictional, acc, alpha)
-    return 0.0, 0.0
-
-
-@njit(**JIT)
 def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii, box,
              row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, affine, skin, meff,
-             law, frictional, damped, parallel, inc_start, inc_entries, pair_f, flags):
-    """The steps of ``_md_run`` on the arrays given (the state's, or copies in storage order)."""
+             law, frictional, damped, inc_start, inc_entries, pair_f, flags):
+    """The steps of ``_md_run``: serially on the state's arrays (``pair_f`` None) or in parallel
+    on copies in storage order (``pair_f`` an array). Which one is decided by the type, so each
+    compiled version holds only its own kernels."""
     n = x.shape[0]
+    kn, kt, mu, gamma_n, gamma_t = law[0], law[1], law[2], law[3], law[4]
     done = 0
     acc = np.empty((n, 2))
     alpha = np.empty(n if frictional else 0)
     # chunks of the parallel pass (a constant: numba.get_num_threads() would make this uncacheable)
     chunk_out = np.zeros((PARALLEL_CHUNKS, 2))
+    no_counts = np.empty(0, np.int64)
+    no_fn = np.empty(0)
     first = True
     while True:
         closing = flags[0] == 1
@@ -269,21 +229,35 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
         if evaluated:
             # the first evaluation consumes the slips pending from before this call; later ones
             # follow a drift by dt v
+            du, dth, c = (disp, dtheta, 1.0) if first else (v, w, dt)
+            if pair_f is not None:
+                _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
+                                      dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
+                                      pair_f, no_counts, no_fn)
+            else:
+                _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth,
+                               c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)
             if first:
-                _md_forces(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp, dtheta,
-                           1.0, law, frictional, damped, force, torque, parallel, pair_f)
                 disp[:, :] = 0.0
                 if frictional:
                     dtheta[:] = 0.0
-            else:
-                _md_forces(x, v, w, radii, meff, box, row_start, nbr, shift, spring, v, w, dt, law,
-                           frictional, damped, force, torque, parallel, pair_f)
             flags[1] = 1
         first = False
-        finite, d2max = _md_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x,
-                                    lam_y, dt, background_damping, evaluated, closing, drift,
-                                    frictional, parallel, inc_start, inc_entries, pair_f, acc,
-                                    alpha, chunk_out)
+        finite = 0.0
+        d2max = 0.0
+        if pair_f is not None:
+            if evaluated or closing or drift:
+                _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y, dt,
+                                background_damping, evaluated, closing, drift, frictional, pair_f,
+                                inc_start, inc_entries, acc, alpha, chunk_out)
+                for k in range(chunk_out.shape[0]):
+                    finite += chunk_out[k, 0]
+                    d2max = max(d2max, chunk_out[k, 1])
+        else:
+            if closing or drift:
+                finite, d2max = _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x,
+                                                lam_y, dt, background_damping, closing, drift,
+                                                frictional, acc, alpha)
         if closing:
             flags[0] = 0
             done += 1
@@ -304,66 +278,56 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
 
 
 @njit(**JIT)
-def _md_run_ordered(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii,
-                    box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, affine,
-                    reach, skin, law, frictional, damped, inc_start, inc_entries, pair_f, flags):
-    """``_md_loop`` in parallel on copies of the state and the list in cell order.
-
-    Each thread then works on a band of space: its particles' partners are mostly its own, so
-    the pair pass rarely reads what the other thread has just written, and no cache line is
-    written by two threads. Pairs are evaluated from the same numbers and summed per particle
-    in the canonical order, so the results are those of the serial kernel, bit for bit.
-    """
-    consumed = flags[1] == 0  # the first evaluation will use up the pending slips
-    order = _cell_order(x, box, reach)
-    meff = _reduced_masses(mass, row_start, nbr, damped)
-    row_s, nbr_s, shift_s, spring_s, meff_s, pmap, inc_start_s, inc_s = _storage_list(
-        order, row_start, nbr, shift, spring, meff, inc_start, inc_entries)
-    xs, vs, ws, fs, ts = x[order], v[order], w[order], force[order], torque[order]
-    status, done = _md_loop(nsteps, dt, background_damping, xs, vs, ws, fs, ts, mass[order],
-                            inertia[order], radii[order], box, row_s, nbr_s, shift_s, spring_s,
-                            disp[order], dtheta[order], x0[order], lam_x, lam_y, affine, skin,
-                            meff_s, law, frictional, damped, True, inc_start_s, inc_s, pair_f,
-                            flags)
-    for q in range(order.shape[0]):
-        i = order[q]
-        x[i, 0], x[i, 1] = xs[q, 0], xs[q, 1]
-        v[i, 0], v[i, 1] = vs[q, 0], vs[q, 1]
-        force[i, 0], force[i, 1] = fs[q, 0], fs[q, 1]
-        w[i] = ws[q]
-        torque[i] = ts[q]
-    if frictional:
-        for p in range(nbr.shape[0]):
-            spring[p] = spring_s[pmap[p]]
-    # the slips left for the next call, as _md_loop leaves them: dt v on REBUILD, else none
-    if status == STATUS_REBUILD or consumed:
-        rebuild = status == STATUS_REBUILD
-        for i in range(x.shape[0]):
-            disp[i, 0] = dt * v[i, 0] if rebuild else 0.0
-            disp[i, 1] = dt * v[i, 1] if rebuild else 0.0
-            if frictional:
-                dtheta[i] = dt * w[i] if rebuild else 0.0
-    return status, done
-
-
-@njit(**JIT)
 def _md_run(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii, box,
             row_start, nbr, shift, spring, disp, dtheta, x0, box0, reach, skin, law, frictional,
             damped, parallel, inc_start, inc_entries, pair_f, flags):
-    """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done)."""
+    """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done).
+
+    In parallel, the steps run on copies of the state and the list in cell order: each thread
+    then works on a band of space, its particles' partners are mostly its own, so the pair pass
+    rarely reads what the other thread has just written and no cache line is written by two
+    threads. Pairs are evaluated from the same numbers and summed per particle in the canonical
+    order, so the results are those of the serial kernel, bit for bit. The copies go back once
+    per call, that is once per list build.
+    """
     lam_x = box[0] / box0[0]
     lam_y = box[1] / box0[1]
     affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
+    meff = _pair_meff(mass, row_start, nbr, damped)
     if pair_f is not None:
         if parallel:
-            return _md_run_ordered(nsteps, dt, background_damping, x, v, w, force, torque, mass,
-                                   inertia, radii, box, row_start, nbr, shift, spring, disp,
-                                   dtheta, x0, lam_x, lam_y, affine, reach, skin, law, frictional,
-                                   damped, inc_start, inc_entries, pair_f, flags)
-    meff = _reduced_masses(mass, row_start, nbr, damped)
+            consumed = flags[1] == 0  # the first evaluation will use up the pending slips
+            order = _cell_order(x, box, reach)
+            row_s, nbr_s, shift_s, spring_s, meff_s, pmap, inc_start_s, inc_s = _storage_list(
+                order, row_start, nbr, shift, spring, meff, inc_start, inc_entries)
+            xs, vs, ws, fs, ts = x[order], v[order], w[order], force[order], torque[order]
+            status, done = _md_loop(nsteps, dt, background_damping, xs, vs, ws, fs, ts,
+                                    mass[order], inertia[order], radii[order], box, row_s, nbr_s,
+                                    shift_s, spring_s, disp[order], dtheta[order], x0[order],
+                                    lam_x, lam_y, affine, skin, meff_s, law, frictional, damped,
+                                    inc_start_s, inc_s, pair_f, flags)
+            for q in range(order.shape[0]):
+                i = order[q]
+                x[i, 0], x[i, 1] = xs[q, 0], xs[q, 1]
+                v[i, 0], v[i, 1] = vs[q, 0], vs[q, 1]
+                force[i, 0], force[i, 1] = fs[q, 0], fs[q, 1]
+                w[i] = ws[q]
+                torque[i] = ts[q]
+            if frictional:
+                for p in range(nbr.shape[0]):
+                    spring[p] = spring_s[pmap[p]]
+            # the slips left for the next call, as _md_loop leaves them: dt v on REBUILD, else none
+            if status == STATUS_REBUILD or consumed:
+                rebuild = status == STATUS_REBUILD
+                for i in range(x.shape[0]):
+                    disp[i, 0] = dt * v[i, 0] if rebuild else 0.0
+                    disp[i, 1] = dt * v[i, 1] if rebuild else 0.0
+                    if frictional:
+                        dtheta[i] = dt * w[i] if rebuild else 0.0
+            return status, done
     return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii,
                     box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, affine,
-                    skin, meff, law, frictional, damped, False, None, None, None, flags)
+                    skin, meff, law, frictional, damped, None, None, None, flags)
 
 
 @njit(**JIT)
@@ -397,12 +361,12 @@ def _fire_run(max_iter, ftol, ftol_abs, fire, params, x, v, w, force, torque, ma
     lam_x = box[0] / box0[0]
     lam_y = box[1] / box0[1]
     affine = reach * max(abs(lam_x - 1.0), abs(lam_y - 1.0))
-    meff = _reduced_masses(mass, row_start, nbr, damped)
+    meff = _pair_meff(mass, row_start, nbr, damped)
     while True:
         if flags[1] == 0:
-            nc, fn_sum = _eval_pending(x, v, w, radii, meff, box, row_start, nbr, shift, spring,
-                                       disp, dtheta, law, frictional, damped, force, torque,
-                                       parallel, inc_start, inc_entries, pair_f)
+            nc, fn_sum = _eval(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp,
+                               dtheta, law, frictional, damped, force, torque, parallel,
+                               inc_start, inc_entries, pair_f)
             flags[1] = 1
             out[1] = fn_sum / nc if nc > 0 else 0.0
             out[2] = nc
