@@ -182,9 +182,8 @@ class Simulation:
             self._inc_start, self._inc_entries = _incidence(self.nlist.row_start, self.nlist.nbr, s.n)
             self._pair_f = np.zeros((len(self.nlist.nbr), 3))
         else:
-            self._inc_start = np.zeros(1, np.int64)
-            self._inc_entries = np.zeros(0, np.int64)
-            self._pair_f = np.zeros((0, 3))
+            # None: the kernels then never compile their parallel branch (halves a cold compile)
+            self._inc_start = self._inc_entries = self._pair_f = None
 
     def _springs_from_history(self) -> np.ndarray:
         """Map the state's contact history onto the list entries."""
