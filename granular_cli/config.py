@@ -122,15 +122,18 @@ def _loc(loc: tuple, stage_types: list[str]) -> str:
     return ".".join(out) or "(top level)"
 
 
+def error_message(err: dict, unknown_key: str = "unknown key") -> str:
+    """pydantic's message for one error, without its 'Value error, ' prefix."""
+    if err["type"] == "extra_forbidden":
+        return unknown_key
+    return err["msg"].removeprefix("Value error, ")
+
+
 def _format_errors(path: str, exc: ValidationError) -> list[str]:
     types = list(available_stages())
     lines = []
     for err in exc.errors():
-        msg = err["msg"]
-        if msg.startswith("Value error, "):
-            msg = msg[len("Value error, "):]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
+        msg = error_message(err)
         radii = bool(err["loc"]) and err["loc"][-1] == "radii"
         if err["type"] == "union_tag_invalid":
             tag = err.get("ctx", {}).get("tag")

@@ -47,7 +47,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from . import __version__
-from .config import Experiment, parse_experiment, read_input_file
+from .config import Experiment, error_message, parse_experiment, read_input_file
 from .errors import CheckpointError, ConfigError, InputError
 
 COLLECTED_FORMAT = "granmod-sweep-collected"
@@ -149,11 +149,7 @@ def _sweep_loc(loc: tuple) -> str:
 def _sweep_errors(path: str, exc: ValidationError) -> list[str]:
     lines = []
     for err in exc.errors():
-        msg = err["msg"]
-        if msg.startswith("Value error, "):
-            msg = msg[len("Value error, "):]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key (a sweep file has base, seeds, grid, members, output)"
+        msg = error_message(err, "unknown key (a sweep file has base, seeds, grid, members, output)")
         # (a grid or members key error from a field validator names its key in the message)
         lines.append(f"{path}: {_sweep_loc(err['loc'])}: {msg}")
     return lines
