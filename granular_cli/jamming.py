@@ -24,6 +24,7 @@ later stages starts with an unstretched spring.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -35,7 +36,8 @@ from .packing import system_packing
 from .simulation import Simulation
 from .stages import StageResult
 from .state import ContactLaw, State
-from .structure import CRYSTAL_LOCAL_PSI6, DISORDERED_LOCAL_PSI6, RANDOM_LOCAL_PSI6, bond_order
+from .structure import (CRYSTAL_LOCAL_PSI6, DISORDERED_LOCAL_PSI6, RANDOM_LOCAL_PSI6, bond_order,
+                        homogeneity)
 from .theory import measure_gap_distribution
 
 
@@ -43,7 +45,7 @@ def generation_law(law: ContactLaw, mu: float | None) -> ContactLaw:
     """The experiment's law with the generation's friction (``None``: the experiment's own)."""
     if mu is None or mu == law.mu:
         return law
-    return ContactLaw(law.kn, law.kt, mu, law.gamma_n, law.gamma_t)
+    return dataclasses.replace(law, mu=mu)
 
 
 def scale_to(sim: Simulation, phi: float):
@@ -270,6 +272,9 @@ def reference_result(sim: Simulation, law: ContactLaw, ctx, series: dict, *, win
         "pressure_in_window": int(p_lo <= obs["P"] / law.kn <= p_hi),
         **(extra or {}),
     }
+    fluctuations = homogeneity(final)
+    summary["density_variance_ratio_max"] = max(
+        (v["ratio"] for v in fluctuations.values()), default=float("nan"))
     ctx.message(f"jammed at phi = {summary['phi_J']:.5f}, P = {summary['P']:.3g}, "
                 f"z = {summary['z']:.3f} (non-rattlers {summary['z_nonrattler']:.3f}), "
                 f"|<cos 2a>| = {summary['abs_cos2']:.3f}, |psi6| global {order.global_psi6:.3f}, "
@@ -280,7 +285,7 @@ def reference_result(sim: Simulation, law: ContactLaw, ctx, series: dict, *, win
                     f"packings that cannot crystallise, <= {RANDOM_LOCAL_PSI6}, and crystallised "
                     f"ones, >= {CRYSTAL_LOCAL_PSI6}); jam with some friction (generate mu) or "
                     f"other radii")
-    analysis = {"jamming": summary}
+    analysis = {"jamming": summary, "homogeneity": fluctuations}
     # Q0(xi) of the reference state, for the nonlinear model of `granmod theory`
     a_mean = float(np.mean(final.radii))
     q0 = measure_gap_distribution(final, gap_max * 2 * a_mean, 200)

@@ -62,3 +62,41 @@ def bond_order(sim, tolerance: float = NEIGHBOUR_TOLERANCE,
         return BondOrder(0.0, 0.0, 0)
     psi = acc[has] / count[has]
     return BondOrder(float(abs(np.mean(psi))), float(np.mean(np.abs(psi))), int(has.sum()))
+
+
+def density_fluctuations(state: State, sizes=(2.0, 4.0, 8.0), seed: int = 0) -> dict:
+    """Variance of the local packing fraction over square windows against a Poisson reference.
+
+    Windows of side ``s`` (in mean diameters) tile the box (``floor(L / s)`` per axis, the last
+    ones stretched to fit); each disk's area counts in the window of its centre. The reference
+    is the same disks at uniform random positions (overlaps allowed), averaged over 8 draws.
+    Returns ``{s: {"variance", "poisson", "ratio"}}`` for the sizes with at least 4 windows;
+    ``ratio`` < 1 is more homogeneous than random.
+    """
+    s = state
+    d = 2.0 * float(np.mean(s.radii))
+    area = np.pi * s.radii**2
+    rng = np.random.default_rng(seed)
+    out = {}
+
+    def variance(x, kx, ky):
+        u = (x / s.box) % 1.0
+        cx = np.minimum((u[:, 0] * kx).astype(int), kx - 1)
+        cy = np.minimum((u[:, 1] * ky).astype(int), ky - 1)
+        filled = np.bincount(cx * ky + cy, weights=area, minlength=kx * ky)
+        return float(np.var(filled / (s.box[0] * s.box[1] / (kx * ky))))
+
+    for size in sizes:
+        kx, ky = int(s.box[0] // (size * d)), int(s.box[1] // (size * d))
+        if kx * ky < 4:
+            continue
+        v = variance(s.positions, kx, ky)
+        ref = np.mean([variance(rng.uniform(0, 1, (s.n, 2)) * s.box, kx, ky) for _ in range(8)])
+        out[float(size)] = {"variance": v, "poisson": float(ref), "ratio": v / float(ref)}
+    return out
+
+
+def homogeneity(state) -> dict:
+    """``density_fluctuations`` keyed by window side as text (``"4d"``: 4 mean diameters), as the
+    generate stage stores it (``analysis/homogeneity``)."""
+    return {f"{size:g}d": v for size, v in density_fluctuations(state).items()}
