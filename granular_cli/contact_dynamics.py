@@ -56,9 +56,10 @@ Physics and numerics:
   so that a sweep runs through space; results are in the caller's labels.
 * Jamming is decided every ``check_every`` steps on the last step: its Gauss-Seidel converged;
   the internal stress equals the pressure, ``|P_kk / p_k - 1| <= stress_tol`` on both axes; the
-  force-bearing contacts (``f_n > force_tol <f_n>``) with the rattlers removed (fewer than 3
-  force-bearing contacts without friction, 2 with, iteratively) balance every other disk,
-  ``|F_i|, |T_i| / a_i <= force_tol <f_n>``; those disks and the box are at rest,
+  contact forces balance every disk, ``|F_i|, |T_i| / a_i <= force_tol <f_n>`` (all pairs with a
+  positive force: a rattler of the rule below may carry force, as a disk between two collinear
+  contacts of a frictionless chain does); the non-rattlers (rattlers: fewer than 3 force-bearing
+  contacts, ``f_n > force_tol <f_n>``, without friction, 2 with, iteratively) and the box are at rest,
   ``|u_i|, |a_i w_i|, |e_k| d <= velocity_tol * d / t0``; no listed pair overlaps by more than
   ``overlap_tol * d``. ``max_steps`` bounds the run.
 

@@ -245,7 +245,7 @@ class _Run:
         return fn, ft
 
     def analyse_network(self):
-        """Force-bearing entries, rattlers and the static residual of the non-rattlers."""
+        """Force-bearing entries, rattlers and the static residual of every disk."""
         from .simulation import rattlers
 
         p = self.params
@@ -256,7 +256,6 @@ class _Run:
         bearing = fn > p.force_tol * mean_fn if pos.any() else pos
         rattler = rattlers(self.n, SimpleNamespace(i=i, j=j, fn=np.where(bearing, fn, 0.0)),
                            2 if p.frictional else 3)
-        keep = bearing & ~(rattler[i] | rattler[j])
         # forces on the geometry the impulses were solved on: every entry with an impulse was
         # a candidate of the last step
         k = int(self.out[cdk.O_CANDIDATES])
@@ -267,13 +266,15 @@ class _Run:
         f = np.stack([-fn * nx - ft * ny, -fn * ny + ft * nx], axis=1)
         force = np.zeros((self.n, 2))
         torque = np.zeros(self.n)
-        np.add.at(force, i[keep], f[keep])
-        np.add.at(force, j[keep], -f[keep])
-        np.add.at(torque, i[keep], self.radii[i[keep]] * ft[keep])
-        np.add.at(torque, j[keep], self.radii[j[keep]] * ft[keep])
+        # every disk in balance under all its contacts: a disk the rattler rule removes may
+        # still carry force (two collinear contacts of a frictionless chain)
+        np.add.at(force, i[pos], f[pos])
+        np.add.at(force, j[pos], -f[pos])
+        np.add.at(torque, i[pos], self.radii[i[pos]] * ft[pos])
+        np.add.at(torque, j[pos], self.radii[j[pos]] * ft[pos])
         nr = ~rattler
-        res_f = float(np.max(np.hypot(force[nr, 0], force[nr, 1]))) if nr.any() else 0.0
-        res_t = float(np.max(np.abs(torque[nr] / self.radii[nr]))) if nr.any() else 0.0
+        res_f = float(np.max(np.hypot(force[:, 0], force[:, 1])))
+        res_t = float(np.max(np.abs(torque / self.radii)))
         v_max = 0.0
         if nr.any():  # a uniform drift of the network is no motion of the packing
             u = self.vel[nr, :2] - np.average(self.vel[nr, :2], axis=0, weights=self.masses[nr])

@@ -17,7 +17,7 @@ from pydantic import Field, model_validator
 from granular_cli.models import InputModel
 from granular_cli.stages import Stage, StageParams, StageResult
 
-# keys of the soft method alone: set with method = "contact_dynamics", they are a mistake
+# keys of the soft method alone (contact dynamics ignores them and says so)
 SOFT_ONLY = ("phi_start", "protocol", "pressure", "window", "dphi", "ftol", "max_iter",
              "max_trials", "max_overshoots")
 
@@ -85,13 +85,6 @@ class GenerateParams(StageParams):
 
     @model_validator(mode="after")
     def _window(self):
-        if self.method == "contact_dynamics":
-            wrong = [k for k in SOFT_ONLY if k in self.model_fields_set]
-            if wrong:
-                raise ValueError(f"{', '.join(wrong)}: only for method = \"soft\" (contact "
-                                 f"dynamics takes its settings from the contact_dynamics table)")
-        elif "contact_dynamics" in self.model_fields_set:
-            raise ValueError('contact_dynamics: only for method = "contact_dynamics"')
         if self.pressure * self.window >= 0.1:
             raise ValueError("pressure * window must stay below 0.1 kn (a stress-free reference)")
         return self
@@ -105,7 +98,17 @@ def check(params: GenerateParams, experiment) -> list[str]:
     return []
 
 
+def ignored_keys(params: GenerateParams) -> list[str]:
+    """Keys set in the file that the chosen method does not use (a sweep over ``method`` keeps
+    the other method's keys of its base)."""
+    unused = SOFT_ONLY if params.method == "contact_dynamics" else ("contact_dynamics",)
+    return [k for k in unused if k in params.model_fields_set]
+
+
 def run(state, params: GenerateParams, ctx) -> StageResult:
+    unused = ignored_keys(params)
+    if unused:
+        ctx.message(f"method = {params.method!r} does not use {', '.join(unused)}")
     if params.method == "contact_dynamics":
         from granular_cli.jamming_cd import jam_rigid
 

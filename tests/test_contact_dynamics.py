@@ -29,9 +29,9 @@ def bidisperse(n: int) -> np.ndarray:
 
 
 def _force_balance(result):
-    """Net force and torque on every disk from the force-bearing contacts (caller's labels)."""
+    """Net force and torque on every disk from all its contacts (caller's labels)."""
     s = result.state
-    b = result.bearing
+    b = result.fn > 0
     i, j = result.contact_pairs[b, 0], result.contact_pairs[b, 1]
     l = result.branch[b]
     n = l / np.linalg.norm(l, axis=1)[:, None]
@@ -189,12 +189,12 @@ def _check_reference(r, params):
     # no overlaps anywhere (fresh list over all pairs) and every contact touching
     assert dg["max_overlap"] <= params.overlap_tol
     assert np.all(np.abs(r.gap[r.bearing]) <= params.overlap_tol * d)
-    # the non-rattlers are in static balance, to the force tolerance
+    # every disk is in static balance, to the force tolerance
     force, torque = _force_balance(r)
     nr = ~r.rattler
-    scale = float(np.mean(r.fn[r.bearing]))
-    assert np.max(np.hypot(*force[nr].T)) <= params.force_tol * scale
-    assert np.max(np.abs(torque[nr] / s.radii[nr])) <= params.force_tol * scale
+    scale = float(np.mean(r.fn[r.fn > 0]))
+    assert np.max(np.hypot(*force.T)) <= params.force_tol * scale
+    assert np.max(np.abs(torque / s.radii)) <= params.force_tol * scale
     # every non-rattler has enough force-bearing contacts among non-rattlers (3 without
     # friction, 2 with): the rattler definition, applied to the returned network
     i, j = r.contact_pairs[r.bearing].T

@@ -108,12 +108,14 @@ def test_kill_in_the_middle_of_contact_dynamics_resumes_bitwise(tmp_path, refere
     assert_same_run(reference, out)
 
 
-@pytest.mark.parametrize("key, value", [("protocol", "quench"), ("window", 3.0)])
-def test_soft_only_keys_are_refused_with_contact_dynamics(tmp_path, key, value):
-    exp = write_experiment(tmp_path / "exp.toml", tmp_path / "out",
-                           [{**CD_GENERATE, key: value}], n=N)
-    line = faults.assert_refused(faults.invoke("run", exp), file=exp.name, key=key)
-    assert 'only for method = "soft"' in line
+def test_keys_of_the_other_method_are_named_as_unused():
+    from protocols.generate import GenerateParams, ignored_keys
+
+    cd = GenerateParams(method="contact_dynamics", protocol="quench", window=3.0)
+    soft = GenerateParams(contact_dynamics={"max_steps": 50})
+    assert ignored_keys(cd) == ["protocol", "window"]
+    assert ignored_keys(soft) == ["contact_dynamics"]
+    assert ignored_keys(GenerateParams(method="contact_dynamics", mu=0.0)) == []
 
 
 def test_contact_dynamics_settings_are_validated(tmp_path):
@@ -125,7 +127,9 @@ def test_contact_dynamics_settings_are_validated(tmp_path):
 
 def test_an_iteration_bound_ends_with_a_clear_status(tmp_path):
     exp = write_experiment(tmp_path / "exp.toml", tmp_path / "out",
-                           [{**CD_GENERATE, "contact_dynamics": {"max_steps": 20}}], n=N)
+                           [{**CD_GENERATE, "window": 3.0,
+                             "contact_dynamics": {"max_steps": 20}}], n=N)
     o = faults.outcome(faults.invoke("run", exp))
-    assert o.code != 0 and not faults.traceback_tag(o)
+    assert o.code == 3 and not faults.traceback_tag(o)  # a run that failed, not bad input
+    assert "method = 'contact_dynamics' does not use window" in o.output
     assert "did not jam within contact_dynamics.max_steps = 20" in o.output

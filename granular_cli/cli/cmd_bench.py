@@ -1,5 +1,6 @@
-"""``granmod bench md | scale | hessian | path | paper``: engine throughput, compile time and
-memory; method 3 and the quasi-static path at scale; the paper protocol's stage times."""
+"""``granmod bench md | scale | hessian | path | paper | cd``: engine throughput, compile time
+and memory; method 3 and the quasi-static path at scale; the paper protocol's stage times; the
+contact-dynamics generator."""
 
 from __future__ import annotations
 
@@ -210,3 +211,43 @@ def paper_cmd(
              f"{s['cpu_s']:8.2f} s")
     _say(f"  total wall {res['total_wall_s']:.1f} s, CPU {res['total_cpu_s']:.1f} s, peak RSS "
          f"{res['peak_rss_mb']:.0f} MB; {_load(res)}")
+
+
+@bench_app.command("cd", short_help="The contact-dynamics generator on the paper's packing")
+def cd_cmd(
+    n: Annotated[int, typer.Option(help="Number of disks (radii uniform in [0.95, 1.05]).")] = 3000,
+    mu: Annotated[list[float], typer.Option(help="Friction of the generation; repeatable "
+                                            "(default 1 and 0).")] = None,
+    repeats: Annotated[int, typer.Option(help="Packings per mu (same seed); medians reported.")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the radii and the dilute start.")] = 1,
+    compile_probe: Annotated[bool, typer.Option(
+        "--compile/--no-compile", help="Also measure the cold and warm compile time.")] = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+):
+    """Wall and CPU time, time steps and Gauss-Seidel sweeps of generate's contact-dynamics
+    method from a dilute start to the jammed rigid packing, with the packing's numbers."""
+    mus = mu or [1.0, 0.0]
+    if n < 16 or repeats < 1:
+        fail("--n must be >= 16 and --repeats >= 1")
+    if any(not (m >= 0 and m < float("inf")) for m in mus):
+        fail(f"--mu must be finite and >= 0, got {mus}")
+    from ..bench.cd import bench_cd
+
+    res = bench_cd(n, mus, repeats=repeats, seed=seed, compile=compile_probe)
+    if as_json:
+        typer.echo(json.dumps(res))
+        return
+    if "compile" in res:
+        c = res["compile"]
+        _say(f"compile: cold {c['cold']['compile_s']:.1f} s (process {c['cold']['process_s']:.1f} s), "
+             f"warm {c['warm']['compile_s']:.2f} s (process {c['warm']['process_s']:.1f} s)")
+    for m, r in res["runs"].items():
+        _say(f"N = {n}, mu = {m}: {r['status']} in {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU "
+             f"(median of {repeats}), {r['steps']} steps, {r['gs_sweeps']} Gauss-Seidel sweeps "
+             f"(polish from step {r['polish_step']}), phi_J = {r['phi_J']:.4f}, z = {r['z']:.3f}, "
+             f"z_nr = {r['z_nonrattler']:.3f}, rattlers {r['rattlers']}, |<cos 2a>| = "
+             f"{r['abs_cos2']:.4f}, |psi6| = {r['psi6']:.3f} (local {r['psi6_local']:.3f}), "
+             f"force residual {r['force_residual']:.2g}, overlap {r['max_overlap']:.2g} d, "
+             f"soft P/kn {r['soft_P_over_kn']:.2g}; " + _load(r))
+    _say(f"load average before {res['loadavg_before']:.2f}, after {res['loadavg_after']:.2f} "
+         f"({res['cpu_count']} CPUs)")
