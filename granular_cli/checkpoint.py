@@ -531,7 +531,7 @@ def checkpoint_summary(path) -> dict:
     sim = ck.simulation()
     obs = sim.observables()
     a = ck.attrs
-    return {
+    out = {
         "file": str(path), "stage": a.get("stage"), "stage_index": a.get("stage_index"),
         "complete": a.get("complete"), "N": ck.state.n, "phi": obs["phi"], "z": obs["z"],
         "z_nonrattler": obs["z_nonrattler"], "P": obs["P"], "tau": obs["tau"],
@@ -542,3 +542,8 @@ def checkpoint_summary(path) -> dict:
         "granmod_version": a.get("granmod_version"), "created": a.get("created"),
         "config_hash": a.get("config_hash"),
     }
+    jam = ck.analysis.get("jamming")
+    if isinstance(jam, dict) and jam.get("rigid"):
+        # the soft model's z counts overlapping pairs; the rigid reference's disks only touch
+        out["z_rigid"], out["z_nonrattler_rigid"] = jam["z"], jam["z_nonrattler"]
+    return out

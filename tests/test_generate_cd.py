@@ -66,6 +66,11 @@ def test_the_reference_is_rigid_jammed_and_balances_the_pressure(reference):
     ratios = [v["ratio"] for v in ck.analysis["homogeneity"].values()]
     assert ratios and max(ratios) < 0.5
     assert jam["density_variance_ratio_max"] == max(ratios)
+    # inspect shows the rigid coordination beside the soft model's (which counts overlaps only)
+    from granular_cli.checkpoint import checkpoint_summary
+
+    summary = checkpoint_summary(reference / "0-generate.h5")
+    assert summary["z_rigid"] == jam["z"] and summary["z"] < jam["z"]
     # Q0 of the exact reference: every CD contact sits in one of the two bins at zero gap
     q0 = ck.analysis["gap_distribution"]
     edges, density = np.asarray(q0["edges"]), np.asarray(q0["density"])
