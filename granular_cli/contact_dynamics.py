@@ -111,7 +111,7 @@ class CDParams:
     gs_max_iter: int = 200
     polish: bool = True
     polish_gs_tol: float = 1e-7
-    polish_gs_max_iter: int = 2000
+    polish_gs_max_iter: int = 200
     stall_checks: int = 20
     stall_tol: float = 1e-5
     force_tol: float = 1e-3

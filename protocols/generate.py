@@ -36,7 +36,7 @@ class ContactDynamicsSettings(InputModel):
                           "a sweep changes no impulse by more than gs_tol * dt * p * d")
     gs_max_iter: int = Field(200, ge=1, description="Gauss-Seidel sweeps per compaction step, at most")
     polish_gs_tol: float = Field(1e-7, gt=0, lt=1, description="gs_tol of the polish from rest")
-    polish_gs_max_iter: int = Field(2000, ge=1, description="sweeps per polish step, at most")
+    polish_gs_max_iter: int = Field(200, ge=1, description="sweeps per polish step, at most")
     stall_checks: int = Field(20, ge=2, description="checks (every 10 steps) over which phi must "
                               "move by more than stall_tol, else the polish starts")
     stall_tol: float = Field(1e-5, gt=0, lt=1, description="relative change of phi that counts "
