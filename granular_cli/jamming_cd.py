@@ -59,7 +59,8 @@ def jam_rigid(params, ctx) -> StageResult:
                                   "loop state", cause="resume")
 
     def progress(info):
-        ctx.report(info["step"], cdp.max_steps, phi=info["phi"],
+        # no total: the run ends when the packing jams, max_steps is only a bound
+        ctx.report(info["step"], None, phi=info["phi"],
                    pressure_residual=info["pressure_residual"], sweeps=info["mean_sweeps"])
 
     def checkpoint(loop_state):
