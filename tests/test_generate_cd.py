@@ -62,6 +62,7 @@ def test_the_reference_is_rigid_jammed_and_balances_the_pressure(reference):
     assert cd["mu"] == 0.0 and not np.any(cd["ft"])
     n_nr = N - jam["rattlers"]
     assert abs(jam["z_nonrattler"] - 4.0) <= 4.0 / n_nr + 1e-12
+    assert jam["counting_bound_met"] == 1
     # more homogeneous than random positions at every window size
     ratios = [v["ratio"] for v in ck.analysis["homogeneity"].values()]
     assert ratios and max(ratios) < 0.5
@@ -138,3 +139,23 @@ def test_an_iteration_bound_ends_with_a_clear_status(tmp_path):
     assert o.code == 3 and not faults.traceback_tag(o)  # a run that failed, not bad input
     assert "method = 'contact_dynamics' does not use window" in o.output
     assert "did not jam within contact_dynamics.max_steps = 20" in o.output
+
+
+def test_the_papers_radii_without_friction_crystallise_and_are_flagged(tmp_path):
+    """Frictionless disks of radii uniform in [0.95, 1.05] order hexagonally (why the paper's
+    reference has friction); the jammed near-crystal's force-carrying chain disks leave the
+    counting bound missed by a contact or two: a note, not a failure."""
+    from granular_cli.checkpoint import load_checkpoint
+
+    exp = write_experiment(tmp_path / "exp.toml", tmp_path / "out", [CD_GENERATE], n=200, seed=1,
+                           system={"radii": {"distribution": "uniform", "a_min": 0.95,
+                                             "a_max": 1.05}})
+    o = faults.outcome(faults.invoke("run", exp))
+    assert o.code == 0, faults.describe(o)
+    jam = load_checkpoint(tmp_path / "out" / "0-generate.h5").analysis["jamming"]
+    assert jam["disordered"] == 0 and jam["psi6_local"] > 0.8
+    assert "warning: the reference is crystalline" in o.stdout
+    n_nr = 200 - jam["rattlers"]
+    bound = 4.0 - 2.0 / n_nr
+    assert jam["counting_bound_met"] == 0 and bound - 4.0 / n_nr < jam["z_nonrattler"] < bound
+    assert f"is below the rigidity bound 4 - 2/N' = {bound:.4g}" in o.stdout
