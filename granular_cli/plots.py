@@ -7,7 +7,9 @@ The drawn collections carry gids, so that callers (and tests) can find what was 
 ``"forces"`` (one segment per force-bearing contact, from the centre of ``i`` along its branch
 vector, line width proportional to ``f_n``), ``"forces-images"`` (the periodic images of the
 segments that cross a face of the box, drawn from the other disk), ``"disks"``, ``"rattlers"``,
-``"p-alpha"`` (the histogram bars) and ``"p-alpha-fit"``.
+``"p-alpha"`` (the histogram bars), ``"p-alpha-fit"`` and, for a tilted cell, ``"cell"`` (the
+parallelogram ``H = [[Lx, xy], [0, Ly]]``, drawn with the reduced tilt ``|xy| <= Lx/2``, the
+same lattice of images; the disks are wrapped into it).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .conventions import pressure_shear, strain_from_box
+from .conventions import gamma_xy_of, pressure_shear, strain_from_box
 from .errors import InputError
 from .plotting import new_figure
 from .state import ContactLaw, State
@@ -48,20 +50,27 @@ def _fourier(alpha: np.ndarray) -> tuple[float, float]:
     return 2.0 * float(np.mean(np.cos(2 * alpha))), 2.0 * float(np.mean(np.sin(2 * alpha)))
 
 
-def draw_force_network(ax, state: State, network, max_width: float) -> dict:
-    """Disks (rattlers apart) and the force-bearing contacts of ``network`` on ``ax``, in the box
-    ``[0, Lx] x [0, Ly]`` (wrapped positions); line width ``max_width * f_n / max f_n`` points.
-    Returns the collections by gid."""
-    from matplotlib.collections import EllipseCollection, LineCollection
+def _fractional(points: np.ndarray, box, xy: float) -> np.ndarray:
+    """``H^-1 x`` of points ``[k, 2]`` in the cell ``[[Lx, xy], [0, Ly]]``."""
+    v = points[:, 1] / box[1]
+    return np.stack([(points[:, 0] - xy * v) / box[0], v], axis=1)
 
-    from .interop import wrap
+
+def draw_force_network(ax, state: State, network, max_width: float) -> dict:
+    """Disks (rattlers apart) and the force-bearing contacts of ``network`` on ``ax``, in the cell
+    (``[0, Lx] x [0, Ly]``, or the parallelogram of a tilted cell with its reduced tilt; wrapped
+    positions); line width ``max_width * f_n / max f_n`` points. Returns the collections by gid."""
+    from matplotlib.collections import EllipseCollection, LineCollection
+    from matplotlib.patches import Polygon
+
+    from .interop.lammps import wrap_cell
 
     box = state.box
-    w, _ = wrap(state.positions, box)
+    w, _, xy, _ = wrap_cell(state)
     out = {}
     for gid, mask, colour in (("disks", ~network.rattler, DISK_COLOUR),
                               ("rattlers", network.rattler, RATTLER_COLOUR)):
-        centres, radii = _with_images(w[mask], state.radii[mask], box)
+        centres, radii = _with_images(w[mask], state.radii[mask], box, xy)
         d = 2.0 * radii
         coll = EllipseCollection(d, d, np.zeros(len(d)), units="xy", offsets=centres,
                                  offset_transform=ax.transData, facecolors=colour,
@@ -82,33 +91,52 @@ def draw_force_network(ax, state: State, network, max_width: float) -> dict:
     forces.set_gid("forces")
     ax.add_collection(forces)
     out["forces"] = forces
-    # a segment leaving the box is seen again, as its image, ending at the other disk
-    end = start + l
-    crossing = np.any((end < 0) | (end >= box), axis=1)
+    # a segment leaving the cell is seen again, as its image, ending at the other disk
+    frac = _fractional(start + l, box, xy)
+    crossing = np.any((frac < 0) | (frac >= 1), axis=1)
     images = LineCollection(np.stack([w[j][crossing] - l[crossing], w[j][crossing]], axis=1),
                             linewidths=widths[crossing], colors=colours[crossing],
                             capstyle="round", zorder=2)
     images.set_gid("forces-images")
     ax.add_collection(images)
     out["forces-images"] = images
-    ax.set_xlim(0.0, box[0])
+    if xy != 0.0:
+        corners = np.array([[0.0, 0.0], [box[0], 0.0], [box[0] + xy, box[1]], [xy, box[1]]])
+        cell = Polygon(corners, closed=True, fill=False, edgecolor="0.3", linewidth=0.8,
+                       zorder=3)
+        cell.set_gid("cell")
+        ax.add_patch(cell)
+        out["cell"] = cell
+    ax.set_xlim(min(0.0, xy), box[0] + max(0.0, xy))
     ax.set_ylim(0.0, box[1])
     ax.set_aspect("equal")
     return out
 
 
-def _with_images(centres: np.ndarray, radii: np.ndarray, box: np.ndarray):
-    """Centres and radii with the periodic copies of the disks that cross a face."""
+def _with_images(centres: np.ndarray, radii: np.ndarray, box: np.ndarray, xy: float = 0.0):
+    """Centres and radii with the periodic copies of the disks that cross an edge of the cell
+    ``[[Lx, xy], [0, Ly]]`` (the rectangle for ``xy = 0``)."""
+    # a disk of radius r reaches an edge when its fractional coordinate is within r / (the
+    # cell's height across that edge): Ly across the x edges, Lx Ly / |a2| across the slanted
+    margin = np.stack([radii * math.hypot(box[1], xy) / (box[0] * box[1]), radii / box[1]],
+                      axis=1)
     parts_c, parts_r = [centres], [radii]
     for sx in (-1, 0, 1):
         for sy in (-1, 0, 1):
             if sx == sy == 0:
                 continue
-            shifted = centres + np.array([sx, sy]) * box
-            near = np.all((shifted + radii[:, None] > 0) & (shifted - radii[:, None] < box), axis=1)
+            shifted = centres + np.array([sx * box[0] + sy * xy, sy * box[1]])
+            frac = _fractional(shifted, box, xy)
+            near = np.all((frac + margin > 0) & (frac - margin < 1), axis=1)
             parts_c.append(shifted[near])
             parts_r.append(radii[near])
     return np.concatenate(parts_c), np.concatenate(parts_r)
+
+
+def _reduced(state: State) -> float:
+    from .conventions import reduced_tilt
+
+    return reduced_tilt(state.box, state.tilt)[0] if state.tilt else 0.0
 
 
 def force_network_figure(state: State, law: ContactLaw, title: str = ""):
@@ -121,7 +149,8 @@ def force_network_figure(state: State, law: ContactLaw, title: str = ""):
     ax = fig.add_subplot(1, 2, 1)
     polar = fig.add_subplot(1, 2, 2, projection="polar")
     # points per length unit of the packing panel (about 4.8 in tall or 5.2 in wide)
-    scale = min(5.2 * 72 / state.box[0], 4.8 * 72 / state.box[1])
+    width = state.box[0] + abs(_reduced(state))
+    scale = min(5.2 * 72 / width, 4.8 * 72 / state.box[1])
     max_width = float(np.clip(MAX_WIDTH_DIAMETERS * 2 * np.mean(state.radii) * scale, 0.3, 12))
     draw_force_network(ax, state, net, max_width)
     eps_v, gamma = strain_from_box(state.box, state.box_ref)
@@ -130,7 +159,9 @@ def force_network_figure(state: State, law: ContactLaw, title: str = ""):
     n_rattlers = int(net.rattler.sum())
     P, tau = pressure_shear(net.sigma)
     fn_max = float(net.fn.max()) if net.count else 0.0
-    ax.set_title(title or f"eps_v = {eps_v:.4g}, gamma = {gamma:.4g}", fontsize=10)
+    g_xy = gamma_xy_of(state.box, state.tilt, state.box_ref, state.tilt_ref)
+    shear_xy = f", gamma_xy = {g_xy:.5g}" if state.tilted else ""
+    ax.set_title(title or f"eps_v = {eps_v:.4g}, gamma = {gamma:.4g}{shear_xy}", fontsize=10)
     ax.set_xlabel("x")
     ax.set_ylabel("y")
 
@@ -154,10 +185,15 @@ def force_network_figure(state: State, law: ContactLaw, title: str = ""):
         f"force-bearing contacts, each a line from a disk's centre along the branch vector, of "
         f"width proportional to its normal force (the largest, f_n = {fn_max:.4g}, "
         f"{max_width:.2g} pt); {n_sliding} sliding contacts (|f_t| at mu f_n) in red. Lines "
-        f"leaving the periodic box appear again at the other face. Right: the contact-orientation "
+        f"leaving the periodic {'cell' if state.tilt else 'box'} appear again at the other "
+        + (f"edge (the tilted cell, drawn as its parallelogram with the reduced tilt xy = "
+           f"{_reduced(state):.4g}: the same lattice of images as its tilt {state.tilt:.4g}). "
+           if state.tilt else "face. ")
+        + f"Right: the contact-orientation "
         f"density P(alpha) ({P_ALPHA_BINS} bins, both directions of each contact, "
         f"integral 1) with the fit (1 + a cos 2(alpha - theta)) / 2 pi, a = {a:.3f}, theta = "
-        f"{theta:.1f} deg. State: eps_v = {eps_v:.5g}, gamma = {gamma:.5g}, P = {P:.4g}, "
+        f"{theta:.1f} deg. State: eps_v = {eps_v:.5g}, gamma = {gamma:.5g}{shear_xy}, "
+        f"P = {P:.4g}, "
         f"tau = {tau:.4g} (units of kn).")
     return fig, caption
 

@@ -80,7 +80,6 @@ def write_frames(ctx, params: PathParams, snaps: dict, end, steps: int) -> list[
     last snapshot) as trajectory files in the run folder; returns their names."""
     import numpy as np
 
-    from granular_cli.conventions import gamma_xy_of, strain_from_box
     from granular_cli.interop import write_xyz
     from granular_cli.interop.lammps import write_contacts_dump, write_lammps_dump
 
@@ -91,17 +90,8 @@ def write_frames(ctx, params: PathParams, snaps: dict, end, steps: int) -> list[
     written = []
     for fmt in params.frames:
         path = ctx.output_dir / f"{stem}.{SUFFIX[fmt]}"
-        if fmt == "xyz" and any(s.tilt != 0.0 for _, s in frames):
-            # interop/xyz.py writes a rectangular Lattice: a tilted cell would be a wrong file
-            ctx.message(f"{path.name} not written: the extended XYZ writer has no tilted cell "
-                        f"yet (the LAMMPS dumps have it)")
-            continue
-        if fmt == "xyz":
-            comments = [{"stage": ctx.stage_name, "step": k,
-                         "eps_v": strain_from_box(s.box, s.box_ref)[0],
-                         "gamma": strain_from_box(s.box, s.box_ref)[1],
-                         **({"gamma_xy": gamma_xy_of(s.box, s.tilt, s.box_ref, s.tilt_ref)}
-                            if s.tilted else {})} for k, s in frames]
+        if fmt == "xyz":  # the strain (gamma_xy of a tilted cell too) is xyz_text's
+            comments = [{"stage": ctx.stage_name, "step": k} for k, _ in frames]
             write_xyz(path, [s for _, s in frames], comments)
         else:
             writer = write_lammps_dump if fmt == "lammps-dump" else write_contacts_dump

@@ -287,8 +287,11 @@ BAD_XYZ = {
     "no lattice": (GOOD_XYZ.replace('Lattice="10 0 0 0 8 0 0 0 1" ', ""),
                    "line 2: no Lattice in the comment line: granmod needs the periodic box"),
     "quote": (GOOD_XYZ.replace('0 0 1"', "0 0 1"), "line 2: comment line cannot be parsed"),
-    "tilted": (GOOD_XYZ.replace("10 0 0 0 8", "10 0 0 1 8"),
-               "line 2: the Lattice is not rectangular with its first two vectors along x and y"),
+    "a1 not along x": (GOOD_XYZ.replace("10 0 0 0 8", "10 1 0 0 8"),
+                       "line 2: the Lattice is not a cell in the x-y plane with its first "
+                       "vector along x"),
+    "a2 out of the plane": (GOOD_XYZ.replace("10 0 0 0 8 0", "10 0 0 1 8 0.5"),
+                            "line 2: the Lattice is not a cell in the x-y plane"),
     "lattice numbers": (GOOD_XYZ.replace("10 0 0 0 8 0 0 0 1", "10 0 0 0 8 0 0 0"),
                         "line 2: Lattice has 8 numbers, expected 9"),
     "not periodic": (GOOD_XYZ.replace('pbc="T T F"', 'pbc="T F F"'),
@@ -497,7 +500,8 @@ def test_bad_export_choices_fail_with_one_line_and_keep_the_old_file(cli, checkp
     one_line_error(cli("export", checkpoint, old, "--snapshot", "9"),
                    f"{checkpoint}: no snapshot '9'; the stored states are 000001, 000002, end")
     one_line_error(cli("export", checkpoint, old, "--at", "0.1"),
-                   "--at: expected eps_v,gamma (two numbers, e.g. -0.04,0.02), got '0.1'")
+                   "--at: expected eps_v,gamma or eps_v,gamma,gamma_xy (two or three numbers, "
+                   "e.g. -0.04,0.02 or -0.04,0,0.02), got '0.1'")
     one_line_error(cli("export", checkpoint, old, "--at", "nan,0"), "--at: expected eps_v,gamma")
     one_line_error(cli("export", checkpoint, old, "--snapshot", "1", "--at=0,0"),
                    "choose one of --snapshot, --at and --all-snapshots")

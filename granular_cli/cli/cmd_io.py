@@ -34,16 +34,17 @@ def _format_of(output: Path, fmt: Optional[Format]) -> str:
                      f"give --format lammps-data, xyz, lammps-dump or contacts")
 
 
-def parse_strain(text: str, option: str = "--at") -> tuple[float, float]:
-    """``"eps_v,gamma"`` as two finite numbers; InputError naming the option otherwise."""
+def parse_strain(text: str, option: str = "--at") -> tuple[float, ...]:
+    """``"eps_v,gamma"`` or ``"eps_v,gamma,gamma_xy"`` (a tilted cell's simple shear) as two or
+    three finite numbers; InputError naming the option otherwise."""
     parts = text.replace(" ", "").split(",")
     try:
         values = tuple(float(p) for p in parts)
     except ValueError:
         values = ()
-    if len(values) != 2 or not all(v == v and abs(v) != float("inf") for v in values):
-        raise InputError(f"{option}: expected eps_v,gamma (two numbers, e.g. -0.04,0.02), "
-                         f"got {text!r}")
+    if len(values) not in (2, 3) or not all(v == v and abs(v) != float("inf") for v in values):
+        raise InputError(f"{option}: expected eps_v,gamma or eps_v,gamma,gamma_xy (two or three "
+                         f"numbers, e.g. -0.04,0.02 or -0.04,0,0.02), got {text!r}")
     return values
 
 
@@ -51,7 +52,9 @@ def _states_text(info: dict) -> str:
     keys = info["states"]
     if len(keys) == 1:
         e, g = info["strains"][0]
-        return f"state {keys[0]} (eps_v = {e:.6g}, gamma = {g:.6g})"
+        xy = info["gamma_xy"][0]
+        return (f"state {keys[0]} (eps_v = {e:.6g}, gamma = {g:.6g}"
+                + (f", gamma_xy = {xy:.6g})" if xy != 0.0 else ")"))
     shown = keys if len(keys) <= 6 else keys[:2] + ["..."] + keys[-2:]
     return f"{len(keys)} frames: {' '.join(shown)}"
 
@@ -69,7 +72,8 @@ def export_cmd(
     snapshot: Annotated[Optional[str], typer.Option(
         help="the stored snapshot of this key (e.g. 000010 or 10; 'end': the end state)")] = None,
     at: Annotated[Optional[str], typer.Option(
-        help="the stored state nearest these strains, 'eps_v,gamma' (e.g. --at=-0.04,0.02)"),
+        help="the stored state nearest these strains, 'eps_v,gamma' (e.g. --at=-0.04,0.02), or "
+             "'eps_v,gamma,gamma_xy' for a simple-shear path (--at=-0.04,0,0.02)"),
     ] = None,
     all_snapshots: Annotated[bool, typer.Option(
         "--all-snapshots", help="every stored state, one frame each, the end state last "

@@ -25,7 +25,8 @@ def plot_cmd(
     snapshot: Annotated[Optional[str], typer.Option(
         help="the stored snapshot of this key (e.g. 000010 or 10; default: the end state)")] = None,
     at: Annotated[Optional[str], typer.Option(
-        help="the stored state nearest these strains, 'eps_v,gamma' (e.g. --at=-0.04,0.02)"),
+        help="the stored state nearest these strains, 'eps_v,gamma' (e.g. --at=-0.04,0.02), or "
+             "'eps_v,gamma,gamma_xy' for a simple-shear path (--at=-0.04,0,0.02)"),
     ] = None,
     dpi: Annotated[int, typer.Option(min=30, max=1200, help="resolution of a PNG")] = 150,
 ):

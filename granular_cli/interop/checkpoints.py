@@ -9,8 +9,11 @@ final step too) is not repeated. ``checkpoint_states`` picks from them:
 
 * nothing chosen: the end state;
 * ``snapshot=K``: the snapshot of key K (``"000010"``, or the number ``"10"``), or ``"end"``;
-* ``at=(eps_v, gamma)``: the stored state nearest these strains (Euclidean distance in
-  (eps_v, gamma); the first of equally near ones);
+* ``at=(eps_v, gamma)`` or ``at=(eps_v, gamma, gamma_xy)``: the stored state nearest these
+  strains (Euclidean distance in (eps_v, gamma), or in (eps_v, gamma, gamma_xy) with the shear
+  strain of the tilted cell, ``conventions.gamma_xy_of``; the first of equally near ones). When
+  the stored states differ in gamma_xy (a simple-shear path) two numbers cannot choose between
+  them, and they are refused;
 * ``every=True``: all stored states (a trajectory of the path, the end state last).
 """
 
@@ -23,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import strain_from_box
+from ..conventions import gamma_xy_of, strain_from_box
 from ..errors import InputError
 from ..files import refuse_overwriting_input
 from ..state import State
@@ -68,7 +71,7 @@ def _keys_text(states) -> str:
     return ", ".join(keys) if len(keys) <= 8 else ", ".join(keys[:3] + ["..."] + keys[-3:])
 
 
-def checkpoint_states(ck, snapshot: str | None = None, at: tuple[float, float] | None = None,
+def checkpoint_states(ck, snapshot: str | None = None, at: tuple[float, ...] | None = None,
                       every: bool = False) -> list[tuple[str, State]]:
     """The chosen stored states ``[(key, State)]`` of a checkpoint (a ``Checkpoint`` or a path),
     by the rules of the module docstring. InputError on an unknown key or more than one choice.
@@ -91,18 +94,33 @@ def checkpoint_states(ck, snapshot: str | None = None, at: tuple[float, float] |
                 return [(k, s)]
         raise InputError(f"{ck.path}: no snapshot {key!r}; the stored states are "
                          f"{_keys_text(states)}")
-    eps_v, gamma = (float(v) for v in at)
-    if not (math.isfinite(eps_v) and math.isfinite(gamma)):
-        raise InputError(f"the strain must be finite, got eps_v = {eps_v}, gamma = {gamma}")
-    strains = np.array([strain_from_box(s.box, s.box_ref) for _, s in states])
-    k = int(np.argmin(np.hypot(strains[:, 0] - eps_v, strains[:, 1] - gamma)))
-    return [states[k]]
+    target = [float(v) for v in at]
+    names = ("eps_v", "gamma", "gamma_xy")[:len(target)]
+    if len(target) not in (2, 3):
+        raise InputError(f"the strain is eps_v,gamma or eps_v,gamma,gamma_xy, got "
+                         f"{len(target)} numbers")
+    if not all(math.isfinite(v) for v in target):
+        raise InputError("the strain must be finite, got " + ", ".join(
+            f"{n} = {v}" for n, v in zip(names, target)))
+    strains = np.array([state_strain(s) for _, s in states])
+    if len(target) == 2 and np.ptp(strains[:, 2]) > 0:
+        raise InputError(f"{ck.path}: the stored states differ in gamma_xy (from "
+                         f"{strains[:, 2].min():.6g} to {strains[:, 2].max():.6g}): give the "
+                         f"strain as eps_v,gamma,gamma_xy")
+    distance = np.sqrt(np.sum((strains[:, :len(target)] - np.array(target)) ** 2, axis=1))
+    return [states[int(np.argmin(distance))]]
+
+
+def state_strain(state: State) -> tuple[float, float, float]:
+    """(eps_v, gamma, gamma_xy) of a state (conventions.py)."""
+    eps_v, gamma = strain_from_box(state.box, state.box_ref)
+    return eps_v, gamma, gamma_xy_of(state.box, state.tilt, state.box_ref, state.tilt_ref)
 
 
 # -- export ---------------------------------------------------------------------------------------
 
 def export_checkpoint(checkpoint, output, fmt: str, snapshot: str | None = None,
-                      at: tuple[float, float] | None = None, every: bool = False) -> dict:
+                      at: tuple[float, ...] | None = None, every: bool = False) -> dict:
     """Write the chosen states of a checkpoint (``checkpoint_states``) to ``output`` as ``fmt``:
     ``lammps-data`` (one state), ``xyz``, ``lammps-dump`` (dump custom) or ``contacts`` (dump
     local), one frame per state. Returns what was written, with ``notes`` for the user (what a
@@ -137,11 +155,12 @@ def export_checkpoint(checkpoint, output, fmt: str, snapshot: str | None = None,
         frames = [(frame_step(ck, key), s) for key, s in states]
         writer = write_lammps_dump if fmt == "lammps-dump" else write_contacts_dump
         writer(output, frames, ck.law)
-    strains = [strain_from_box(s.box, s.box_ref) for _, s in states]
+    strains = [state_strain(s) for _, s in states]
     return {"checkpoint": str(checkpoint), "output": str(output), "format": fmt,
             "N": states[0][1].n, "states": [k for k, _ in states],
             "steps": [frame_step(ck, k) for k, _ in states],
-            "strains": [[float(e), float(g)] for e, g in strains],
+            "strains": [[float(e), float(g)] for e, g, _ in strains],
+            "gamma_xy": [float(x) for _, _, x in strains],
             "box": [float(v) for v in states[-1][1].box], "notes": notes}
 
 

@@ -8,9 +8,13 @@ describes every field)::
         velo:R:3:momenta:R:3:omega:R:3 pbc="T T F" box_ref="Lx_ref Ly_ref" eps_v=... gamma=...
     X id x y 0 m a vx vy 0 px py 0 0 0 w
 
-* The 2D box is the 3D cell ``diag(Lx, Ly, 1)``, periodic in x and y only (``pbc="T T F"``):
+* The 2D cell is the 3D cell ``diag(Lx, Ly, 1)``, periodic in x and y only (``pbc="T T F"``):
   a unit z extent makes the cell volume the box area, so densities per volume are per area.
-  Positions are wrapped into ``[0, L)``, z = 0.
+  A tilted cell ``H = [[Lx, xy], [0, Ly]]`` (conventions.py) is ``Lattice="Lx 0 0 xy Ly 0 0 0
+  1"``: the rows are the cell vectors ``a1 = (Lx, 0)``, ``a2 = (xy, Ly)`` (ASE's ``atoms.cell``,
+  OVITO's cell vectors), with the state's own tilt (not reduced, so that the strain reads back
+  continuous), and the comment line adds ``tilt_ref`` and ``gamma_xy``. Positions are wrapped
+  into the cell (fractional coordinates in ``[0, 1)``), z = 0.
 * The column names are the anchors' own: ``masses`` and ``momenta`` (``m v``) are ASE's (so
   ``get_masses()`` and ``get_velocities()`` work), ``velo``, ``radius`` and ``omega`` (the
   angular velocity ``(0, 0, w)``) OVITO's (Velocity, Radius, Angular Velocity); ``velo`` also
@@ -21,8 +25,10 @@ The reader takes any extended XYZ of a 2D disk packing, ASE's and OVITO's includ
 or ``radii`` column is required; masses from ``masses`` or ``mass`` (``density * pi r^2`` if an
 area density is given or the file has no masses), velocities from ``velo``/``vel``/
 ``velocities`` or ``momenta / masses`` (else zero), angular velocities from the z component of
-``omega`` or ``angular_velocity`` (else zero). The cell must be rectangular with the periodic x
-and y axes in the plane, every disk at the same z and every velocity in the plane. Bad files
+``omega`` or ``angular_velocity`` (else zero). The cell must be upper triangular in the plane
+(``a1`` along x, ``a2 = (xy, Ly)``, ``a3`` along z) and periodic in x and y, every disk at the
+same z and every velocity in the plane; the reference cell is ``box_ref`` and ``tilt_ref`` of
+the comment line (``tilt_ref`` 0 when only ``box_ref`` is given), else the cell itself. Bad files
 raise InputError with one line naming the file, the line and the problem.
 """
 
@@ -35,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import strain_from_box
+from ..conventions import gamma_xy_of, strain_from_box
 from ..files import write_text
 from ..state import State
 from ._common import FLOAT, TextInput, check_finite_state, rows, wrap
@@ -53,19 +59,47 @@ def _info_value(value) -> str:
     return text
 
 
+def wrap_tilted(positions: np.ndarray, box, tilt: float) -> np.ndarray:
+    """Positions wrapped into the cell ``[[Lx, xy], [0, Ly]]`` with its own tilt: fractional
+    coordinates ``H^-1 x`` in ``[0, 1)`` (``_common.wrap`` for a rectangular box)."""
+    if tilt == 0.0:
+        return wrap(positions, np.asarray(box, dtype=float))[0]
+    lx, ly = float(box[0]), float(box[1])
+    x, y = positions[:, 0], positions[:, 1]
+    iy = np.floor(y / ly)
+    yw = y - iy * ly
+    xs = x - iy * tilt  # the same disk, moved by whole cells along a2
+    ix = np.floor((xs - tilt * yw / ly) / lx)
+    xw = xs - ix * lx
+    # rounding can leave a fractional coordinate at 1: move it into [0, 1)
+    over = (xw - tilt * yw / ly) >= lx
+    xw = np.where(over, xw - lx, xw)
+    return np.stack([xw, np.minimum(yw, np.nextafter(ly, 0.0))], axis=1)
+
+
+def lattice_text(state: State) -> str:
+    """The ``Lattice`` value of the state's cell: ``"Lx 0 0 xy Ly 0 0 0 1"``."""
+    lx, ly = (FLOAT % float(v) for v in state.box)
+    xy = FLOAT % float(state.tilt) if state.tilt != 0.0 else "0"
+    return f"{lx} 0 0 {xy} {ly} 0 0 0 {FLOAT % Z_EXTENT}"
+
+
 def xyz_text(state: State, comment: dict | None = None) -> str:
     """One extended-XYZ frame of the state (see the module docstring); ``comment`` adds
     ``key=value`` pairs to the comment line."""
     check_finite_state(state)
     n = state.n
-    lx, ly = (FLOAT % float(v) for v in state.box)
-    wrapped, _ = wrap(state.positions, state.box)
+    wrapped = wrap_tilted(state.positions, state.box, state.tilt)
     eps_v, gamma = strain_from_box(state.box, state.box_ref)
     info = {"box_ref": " ".join(FLOAT % float(v) for v in state.box_ref),
             "eps_v": FLOAT % eps_v, "gamma": FLOAT % gamma}
+    if state.tilted:
+        info["tilt_ref"] = FLOAT % float(state.tilt_ref)
+        info["gamma_xy"] = FLOAT % gamma_xy_of(state.box, state.tilt, state.box_ref,
+                                              state.tilt_ref)
     info.update({str(k): v for k, v in (comment or {}).items()})
     extra = " ".join(f"{k}={_info_value(v)}" for k, v in info.items())
-    line = (f'Lattice="{lx} 0 0 0 {ly} 0 0 0 {FLOAT % Z_EXTENT}" Properties={XYZ_PROPERTIES} '
+    line = (f'Lattice="{lattice_text(state)}" Properties={XYZ_PROPERTIES} '
             f'pbc="T T F" {extra}')
     zero = np.zeros(n)
     v, m = state.velocities, state.masses
@@ -200,10 +234,12 @@ def _frame(p: TextInput, start: int, density: float | None, index: int,
         p.fail("no Lattice in the comment line: granmod needs the periodic box", head)
     lattice = _floats(p, info.pop("Lattice"), 9, "Lattice", head).reshape(3, 3)
     a, b, c = lattice
-    if a[1] != 0 or a[2] != 0 or b[0] != 0 or b[2] != 0 or c[0] != 0 or c[1] != 0:
-        p.fail("the Lattice is not rectangular with its first two vectors along x and y "
-               "(granmod's box is a rectangle in the x-y plane)", head)
+    if a[1] != 0 or a[2] != 0 or b[2] != 0 or c[0] != 0 or c[1] != 0:
+        p.fail("the Lattice is not a cell in the x-y plane with its first vector along x "
+               "(granmod's cell is [[Lx, xy], [0, Ly]]: Lattice=\"Lx 0 0 xy Ly 0 0 0 Lz\")",
+               head)
     box = np.array([a[0], b[1]])
+    tilt = float(b[0])
     if not np.all(box > 0):
         p.fail(f"the Lattice's x and y lengths are {box[0]:g} and {box[1]:g}, expected > 0", head)
     pbc = info.pop("pbc", "T T T")
@@ -213,11 +249,14 @@ def _frame(p: TextInput, start: int, density: float | None, index: int,
     origin = np.zeros(3)
     if "Origin" in info:
         origin = _floats(p, info.pop("Origin"), 3, "Origin", head)
-    box_ref = box.copy()
+    box_ref, tilt_ref = box.copy(), tilt
     if "box_ref" in info:
         box_ref = _floats(p, info.pop("box_ref"), 2, "box_ref", head)
         if not np.all(box_ref > 0):
             p.fail("box_ref must be > 0", head)
+        tilt_ref = 0.0  # granmod's files before the tilted cell had a rectangular reference
+    if "tilt_ref" in info:
+        tilt_ref = float(_floats(p, info.pop("tilt_ref"), 1, "tilt_ref", head)[0])
     if "Properties" not in info:
         p.fail("no Properties in the comment line: granmod needs a radius column", head)
     props = _properties(p, info.pop("Properties"), head)
@@ -319,7 +358,7 @@ def _frame(p: TextInput, start: int, density: float | None, index: int,
     try:
         state = State(positions=positions, velocities=velocities, angular_velocities=omega,
                       radii=radii, masses=masses, inertia=0.5 * masses * radii**2, box=box,
-                      box_ref=box_ref)
+                      box_ref=box_ref, tilt=tilt, tilt_ref=tilt_ref)
     except ValueError as exc:
         p.fail(str(exc), head)
     return XyzFrame(state, info, ids, notes, index, frames)
