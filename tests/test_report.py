@@ -54,6 +54,9 @@ def test_single_run_writes_figures_and_report(runs, tmp_path):
     out = tmp_path / "rep"
     written = write_report(single, out)
     for name in FIGURES:
+        if name == "fig_full_tensor":  # a simple-shear path only (test_report_full_tensor.py)
+            assert not (out / f"{name}.png").exists()
+            continue
         for ext in ("png", "pdf"):
             path = out / f"{name}.{ext}"
             assert path in written and path.stat().st_size > 1000

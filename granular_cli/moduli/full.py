@@ -53,6 +53,7 @@ import numpy as np
 
 from ..conventions import (ROTATION, TENSOR_COMPONENTS, paper_phi, pressure_shear,
                            rotation_response, strain_of_cell, tensor_components)
+from ..laws import contact_stiffness
 from ..simulation import Contacts, Simulation
 from ..state import ContactLaw, State
 from . import DEFAULT_DELTA, DEFAULT_FTOL
@@ -63,17 +64,32 @@ TENSOR_METHODS = ("fabric", "fabric_exact", "theory", "incremental", "hessian")
 MEASURED_GRADIENTS = ((0, 0), (1, 1), (0, 1))
 
 
+def _stiffnesses(sim: Simulation, c: Contacts):
+    """(kn, kt) of method 1: the law's numbers for Hooke, each contact's tangent stiffnesses
+    ``[c]`` for a law whose stiffness grows with the overlap (Hertz-Mindlin: ``(3/2) kn p``,
+    ``kt p``; fabric.py); kt is 0 without friction."""
+    law = sim.law
+    if law.model.overlap_dependent:
+        kn, kt, _ = contact_stiffness(law, c, sim.state.radii)
+        return kn, kt
+    return law.kn, (law.kt if law.frictional else 0.0)
+
+
 def fabric_tensor(sim: Simulation, c: Contacts, form: str = "paper") -> np.ndarray:
-    """Method 1's ``C [2, 2, 2, 2]``: ``form`` 'paper' (l = the mean diameter) or 'exact'."""
-    law, s = sim.law, sim.state
-    kt = law.kt if law.frictional else 0.0
+    """Method 1's ``C [2, 2, 2, 2]``: ``form`` 'paper' (l = the mean diameter) or 'exact'; with
+    each contact's tangent stiffness for Hertz-Mindlin."""
+    s = sim.state
+    kn, kt = _stiffnesses(sim, c)
     ell = 2.0 * float(np.mean(s.radii))
-    return fabric_stiffness(c, s.volume, law.kn, kt, ell if form == "paper" else None)
+    return fabric_stiffness(c, s.volume, kn, kt, ell if form == "paper" else None)
 
 
 def theory_tensor(sim: Simulation, c: Contacts) -> tuple[np.ndarray, dict]:
     """The paper's general form (``theory.stiffness_tensor``) from the measured moments, z and
-    phi_paper, and the paper's closed forms assuming ``<sin 2a> = 0`` (``stiffness_elements``)."""
+    phi_paper, and the paper's closed forms assuming ``<sin 2a> = 0`` (``stiffness_elements``).
+    The theory assumes Hookean springs (one kn, one kt for every contact): for Hertz-Mindlin it
+    is evaluated with the law's coefficients kn, kt and is not the fabric sum (``fabric``, with
+    each contact's stiffness); ``full_tensor`` says so in ``theory.assumes``."""
     from ..theory import Moments, stiffness_elements, stiffness_tensor
 
     law, s = sim.law, sim.state
@@ -169,13 +185,20 @@ def symmetry_checks(C: np.ndarray, sigma: np.ndarray) -> dict[str, float]:
 
 def no_torque(C_paper: np.ndarray, sim: Simulation, c: Contacts) -> dict[str, float]:
     """The paper's no-torque condition on method 1 (l = the mean diameter): ``C1211 - C2111``
-    and ``C1222 - C2122`` against ``+-(z phi_paper / pi) kt <sin 2a>`` (exact), with <sin 2a>."""
-    law, s = sim.law, sim.state
-    kt = law.kt if law.frictional else 0.0
+    and ``C1222 - C2122`` against ``+-(z phi_paper / pi) kt <sin 2a>`` (exact), with <sin 2a>.
+    With each contact's kt_c (Hertz-Mindlin) the prediction is ``(z phi_paper / pi) <kt_c sin
+    2a>``, exact too."""
+    s = sim.state
+    _, kt = _stiffnesses(sim, c)
     bearing = c.fn > 0
     z, phi = 2.0 * int(np.sum(bearing)) / s.n, paper_phi(s)
     sin2 = contact_moments(c)["sin2"]
-    predicted = z * phi * kt * sin2 / math.pi
+    if np.ndim(kt) == 0:
+        predicted = z * phi * kt * sin2 / math.pi
+    else:
+        weighted = float(np.mean(kt[bearing] * np.sin(2.0 * c.angle[bearing]))) if bearing.any() \
+            else 0.0
+        predicted = z * phi * weighted / math.pi
     return {"sin2": sin2, "C1211_minus_C2111": float(C_paper[0, 1, 0, 0] - C_paper[1, 0, 0, 0]),
             "C1222_minus_C2122": float(C_paper[0, 1, 1, 1] - C_paper[1, 0, 1, 1]),
             "predicted": float(predicted)}
@@ -207,6 +230,9 @@ def full_tensor(sim: Simulation, c: Contacts | None = None, methods=TENSOR_METHO
         elif method == "theory":
             C, elements = theory_tensor(sim, c)
             extra["elements"] = elements
+            if sim.law.model.overlap_dependent:
+                extra["assumes"] = (f"Hookean springs: evaluated with the {sim.law.name} law's "
+                                    f"coefficients kn, kt, not each contact's stiffness")
         elif method == "incremental":
             m = incremental_tensor(sim.state, sim.law, delta, ftol, threads)
             C = m["C"]
@@ -231,7 +257,9 @@ def full_tensor_path(points, law: ContactLaw, methods=("fabric", "theory", "hess
     ``s12``, ``z``, ``phi_paper``, the moments ``cos2``, ``sin2``, ``sin4``, ``{method}_{Cijkl}``
     for every method and component, the no-torque check (``torque_fabric`` = fabric C1211 -
     C2111, ``torque_predicted`` = (z phi_paper / pi) kt <sin 2a>, ``torque_fabric_22`` = C1222 -
-    C2122) and ``torque_{method}`` (C1211 - C2111) of the others, and the paper's closed form
+    C2122) and ``torque_{method}`` (C1211 - C2111) of the others (with hessian,
+    ``torque_identity_hessian``: its residual against the moment of the tangential forces,
+    ``torque_identity``), and the paper's closed form
     ``elements_C1211`` (``(z phi/(4 pi)) (kn - kt) <sin 4a>``, which assumes <sin 2a> = 0)."""
     from .probe import reference_state
 
@@ -257,6 +285,8 @@ def full_tensor_path(points, law: ContactLaw, methods=("fabric", "theory", "hess
                     row[f"{method}_{name}"] = result[method][name]
                 if method != "fabric":
                     row[f"torque_{method}"] = result[method]["C1211"] - result[method]["C2111"]
+                if method == "hessian":
+                    row["torque_identity_hessian"] = result[method]["torque_identity"]
         nt = result["fabric"]["no_torque"]
         row.update(torque_fabric=nt["C1211_minus_C2111"], torque_fabric_22=nt["C1222_minus_C2122"],
                    torque_predicted=nt["predicted"])

@@ -20,6 +20,7 @@ from .definitions import ANISOTROPY_TEXT, glossary, label
 from .figures_base import (DEF_STYLE, branch_style, diameter_factor, errorbar, errors_text,
                            figure_with_axes, styles_text)
 from .figures_contacts import fig_contact_density, fig_p_alpha
+from .figures_full import fig_full_tensor
 from .load import Runs, paper_branch
 from .measure import (ELASTIC_LIMIT, MIN_FIT_POINTS, PLASTIC_EVENT_FRACTION, anisotropy_points,
                       anisotropy_table, branch_of, change_from_start, collect, elastic, has,
@@ -379,4 +380,5 @@ FIGURES: dict[str, Callable] = {
     "fig5_anisotropy": fig5_anisotropy,
     "fig_p_alpha": fig_p_alpha,
     "fig_contact_density": fig_contact_density,
+    "fig_full_tensor": fig_full_tensor,
 }

@@ -11,6 +11,9 @@ Stages are recognised by their type and their strain, never by index:
   (the compress stages are merged into one path ordered by -eps_v);
 * a ``shear`` stage at constant eps_v is *the shear branch at that eps_v* (the paper's are
   eps_v = -0.04 and -0.09);
+* a ``shear`` stage in mode ``simple`` (the tilted cell, gamma_xy grows; at constant volume or
+  pressure) is a *simple-shear path* (``SimplePath``): its stored states, the state it started
+  from (its source stage's end state) and the table of a probe of it;
 * a ``probe`` stage's table belongs to the stage it probed: its ``source`` param, else the stage
   before it. A shear branch also gets the compression probe row at its eps_v as gamma = 0.
 
@@ -183,6 +186,20 @@ class Branch:
 
 
 @dataclass
+class SimplePath:
+    """A simple-shear stage of a run: ``states`` ``[(step, State)]`` along the path (the source
+    stage's end state as step 0, the stored snapshots, the end state), ``probe`` the table of a
+    probe stage of it (None without one), ``law`` its contact law."""
+
+    stage: int
+    series: dict
+    states: list
+    law: object
+    probe: dict | None = None
+    partial: bool = False
+
+
+@dataclass
 class RunData:
     """What a report needs of one run: its branches, contact law and reference packing.
 
@@ -200,6 +217,7 @@ class RunData:
     reference_radii: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
     mu: float = float("nan")  # the contact law's friction of the strained states
+    simple_shears: list[SimplePath] = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -267,7 +285,7 @@ def paper_branch(eps_v: float | None) -> float | None:
 def run_data(member: Member) -> RunData:
     """Sort the checkpoints of a run into the compression, the shear branches and their probes."""
     notes = []
-    compress, shears, probes = [], {}, {}
+    compress, shears, probes, simple = [], {}, {}, []
     law = next(iter(member.stages.values())).law
     for k, st in sorted(member.stages.items()):
         if "probe" in st.analysis and isinstance(st.analysis["probe"], dict):
@@ -277,7 +295,9 @@ def run_data(member: Member) -> RunData:
         s = st.series
         if "eps_v" not in s or "gamma" not in s or len(s["eps_v"]) == 0:
             continue
-        if st.type == "compress" and _is_compression(s):
+        if st.type == "shear" and st.params.get("mode") == "simple":
+            simple.append(st)
+        elif st.type == "compress" and _is_compression(s):
             compress.append(st)
         elif st.type == "shear" and _is_shear(s):
             shears.setdefault(branch_key(float(np.mean(s["eps_v"]))), []).append(st)
@@ -317,6 +337,8 @@ def run_data(member: Member) -> RunData:
                                [st.index for st in stages], pk, any(st.partial for st in stages))
     branches = dict(sorted(branches.items(), key=lambda kv: -kv[1].eps_v))
 
+    simple_paths = [_simple_path(member, st, probes) for st in simple]
+
     gen = next((st for st in member.stages.values() if st.type == "generate"), None)
     gaps = gen.analysis.get("gap_distribution") if gen is not None else None
     jam = gen.analysis.get("jamming") if gen is not None else None
@@ -325,7 +347,27 @@ def run_data(member: Member) -> RunData:
                    gaps if isinstance(gaps, dict) else None, jam if isinstance(jam, dict) else None,
                    gen.params if gen is not None else None,
                    np.asarray(gen.state.radii) if gen is not None else None, notes,
-                   float(getattr(law, "mu", float("nan"))))
+                   float(getattr(law, "mu", float("nan"))), simple_paths)
+
+
+def _simple_path(member: Member, st: StageData, probes: dict) -> SimplePath:
+    """A simple-shear stage with its start (the source stage's end state), its snapshots by
+    step and its end state, and the last probe table of it."""
+    from ..checkpoint import snapshot_from_dict
+
+    src = st.params.get("source")
+    src = st.index - 1 if src is None else int(src)
+    states = []
+    if src in member.stages:
+        states.append((0, member.stages[src].state))
+    for key, d in sorted((st.analysis.get("snapshots") or {}).items()):
+        states.append((int(key), snapshot_from_dict(d)))
+    steps = len(st.series.get("eps_v", [])) - 1
+    if not states or not np.array_equal(states[-1][1].positions, st.state.positions):
+        states.append((max(steps, states[-1][0] + 1 if states else 0), st.state))
+    tables = probes.get(st.index, [])
+    return SimplePath(st.index, st.series, states, st.law,
+                      tables[-1][1] if tables else None, st.partial)
 
 
 # -- the runs of a report -------------------------------------------------------------------------

@@ -58,6 +58,12 @@ AGREE = 2.0
 # relative size exceeds these bands
 FRICTION_TOL = (0.10, 0.20)
 FRICTION_MIN = 0.5  # the paper: "larger than 0.5"
+# the full tensor along a simple shear (figures_full.py): an identity the code states exactly
+# (method 1's no-torque identity, the general form against the fabric sum, C1211 = C2111 of a
+# frictionless relaxed response) holds "to round-off" when its largest residual is at most
+# ROUND_OFF of the tensor's scale max |C1111| (sums of O(1000) terms: ~1e-13 relative; a
+# relaxation to ftol 1e-8 leaves ~1e-10)
+ROUND_OFF = 1e-9
 
 
 def verdict_tol(deviation: float, tol: tuple[float, float]) -> str:
