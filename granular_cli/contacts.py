@@ -1,5 +1,12 @@
 """The touching pairs of a packing with their geometry and static forces (plain arrays, no
-engine: ``Simulation.contacts`` fills them; conventions.py has the frame and signs)."""
+engine: ``Simulation.contacts`` fills them; conventions.py has the frame and signs).
+
+The forces are the contact law's (laws.py): ``fn = kn * overlap`` and ``ft = kt * spring`` for
+Hooke, the same times the Hertz factor ``p = sqrt(R_eff overlap)`` for Hertz-Mindlin. So with
+Hertz-Mindlin every contact has its own tangent stiffness, ``d fn / d overlap = (3/2) kn p`` and
+``d ft / d spring = kt p``: ``laws.contact_stiffness(law, contacts, radii)`` gives them per contact
+(methods 1 and 3 use them, moduli/fabric.py and moduli/hessian.py), and ``fn / overlap`` is not
+a contact's stiffness."""
 
 from __future__ import annotations
 
@@ -11,7 +18,8 @@ import numpy as np
 @dataclass
 class Contacts:
     """Touching pairs. ``branch [c, 2]`` is l = x_j - x_i (image included), ``normal`` = l/|l|,
-    ``fn`` = kn * overlap, ``ft`` = kt * spring; the force on i is -fn n + ft t."""
+    ``fn`` = kn * overlap, ``ft`` = kt * spring (Hertz-Mindlin: each times sqrt(R_eff overlap),
+    module docstring); the force on i is -fn n + ft t."""
 
     i: np.ndarray
     j: np.ndarray

@@ -40,6 +40,7 @@ import numpy as np
 from .conventions import MODULI
 from .errors import SimulationError
 from .stages import StageResult
+from .timestep import design_factor, reference_stiffness
 
 if TYPE_CHECKING:  # the engine is imported by the functions that run it: the stages' parameter
     from .simulation import RelaxResult, Simulation  # models import this module for its constants
@@ -234,6 +235,9 @@ def run_path(sim: Simulation, targets: np.ndarray, ctx, *, ftol: float, max_iter
     if frames_every > 0:  # a trajectory: frames every k steps, the last one included
         wanted |= _snapshot_steps(targets, frames_every, [], snapshot_coordinate)
     total = len(targets)
+    # P below this counts as unjammed: 1e-9 of the stiffest contact's normal stiffness (kn for
+    # Hooke; timestep.reference_stiffness), below FIRE's floor of ~1e-8 of it
+    unjammed = 1e-9 * reference_stiffness(sim.law, design_factor(sim.state, sim.law))
     for k in range(start, total):
         previous = origin if k == 0 else targets[k - 1]
         points = sub_targets(previous, targets[k], max_step)
@@ -248,7 +252,7 @@ def run_path(sim: Simulation, targets: np.ndarray, ctx, *, ftol: float, max_iter
         if k + 1 in wanted:
             sim.sync_history()
             snapshots[f"{k + 1:06d}"] = sim.state.copy()
-        if rec["P"] < 1e-9 * sim.law.kn < series.data["P"][-2]:  # tell the user: P(eps) jumps
+        if rec["P"] < unjammed < series.data["P"][-2]:  # tell the user: P(eps) jumps
             ctx.message(f"the packing unjammed at step {k + 1} (eps_v = {rec['eps_v']:.5g}, "
                         f"gamma = {rec['gamma']:.5g}): P ~ 0 after relaxation")
         info = {"gamma_xy": rec["gamma_xy"]} if sim.state.tilted else {}

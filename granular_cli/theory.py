@@ -15,6 +15,12 @@ Three levels, each a function of the fabric:
 ``phi = N pi ell^2 / (4V)`` with ``ell`` the mean diameter (``paper_phi``); for a measured state
 we use the packing fraction ``sum pi a^2 / V``, which differs by ``<d^2> / <d>^2`` (1 + 8e-4 for
 radii uniform in [0.95, 1.05]). Moduli are in the units of ``kn`` (2D stress).
+
+The theory assumes Hookean contacts: one normal and one tangential stiffness, kn and kt, for
+every contact (``[contact] law = "hooke"``). For the Hertz-Mindlin law a contact's stiffness
+grows with its overlap (laws.py); ``compare_with_state`` then still evaluates the theory with the
+law's coefficients kn, kt and says so in its notes (``HOOKE_ONLY``), while the fabric sums next
+to it use each contact's tangent stiffness.
 """
 
 from __future__ import annotations
@@ -30,6 +36,10 @@ from .errors import InputError
 RANGE_TEXT = ("-1 <= gamma/eps_v <= 0 (P(alpha) = (1 + R cos 2alpha)/(2pi) must be a non-negative "
               "density; gamma >= 0 and eps_v < 0)")
 PER_Z_PHI_UNITS = "per z*phi, in units of kn/(2 pi)"
+HOOKE_ONLY = ("the theory assumes Hookean springs (one kn and one kt for every contact); this "
+              "law is {name}, whose contacts stiffen with their overlap: the theory's columns use "
+              "the law's coefficients kn = {kn:g}, kt = {kt:g}, the fabric sums each contact's "
+              "tangent stiffness, so the two are not the same model")
 ABSOLUTE_UNITS = "units of kn (2D stress)"
 
 
@@ -265,6 +275,8 @@ def compare_with_state(sim, measured: dict | None = None) -> dict:
     R = gamma / eps_v if eps_v != 0 else float("nan")
     m = Moments.from_angles(c.angle[c.fn > 0])
     notes = []
+    if law.model.overlap_dependent:
+        notes.append(HOOKE_ONLY.format(name=law.name, kn=law.kn, kt=kt))
 
     columns: dict[str, dict | None] = {"first order": None}
     if eps_v == 0:
@@ -290,7 +302,8 @@ def compare_with_state(sim, measured: dict | None = None) -> dict:
                      "Eq. (no_torque_condition) does not hold, principal axes of stress and "
                      "strain differ")
     state = {"n": s.n, "contacts": c.count, "z": z, "phi": phi, "phi_paper": paper_phi(s),
-             "eps_v": eps_v, "gamma": gamma, "gamma_over_eps": R, "kn": kn, "kt": kt}
+             "eps_v": eps_v, "gamma": gamma, "gamma_over_eps": R, "kn": kn, "kt": kt,
+             "law": law.name}
     return {"state": state, "moments": m.as_dict(), "columns": columns, "notes": notes,
             "units": ABSOLUTE_UNITS}
 

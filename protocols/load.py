@@ -31,12 +31,13 @@ class LoadParams(StageParams):
     snapshot: str | None = Field(None, description="checkpoint: the stored state of this key "
                                  "(e.g. 000010, or end); default the end state")
     at: list[float] = Field(default_factory=list, description="checkpoint: instead, the stored "
-                            "state nearest [eps_v, gamma]")
+                            "state nearest [eps_v, gamma], or [eps_v, gamma, gamma_xy] among "
+                            "the states of a simple-shear path")
     frame: int = Field(-1, description="extended XYZ: the frame (negative counts from the end)")
     density: float | None = Field(None, gt=0, description="area density for the masses (rho pi "
                                   "a^2) instead of the file's masses")
-    reset_strain: bool = Field(False, description="measure strain from the loaded box "
-                               "(box_ref = box)")
+    reset_strain: bool = Field(False, description="measure strain from the loaded cell "
+                               "(box_ref = box, tilt_ref = tilt)")
     _file: Path | None = PrivateAttr(None)
     _digest: str = PrivateAttr("")
 
@@ -44,8 +45,9 @@ class LoadParams(StageParams):
     def _file_is_readable(self, info: ValidationInfo):
         from granular_cli.files import unreadable
 
-        if self.at and len(self.at) != 2:
-            raise ValueError(f"at: give [eps_v, gamma], got {len(self.at)} numbers")
+        if self.at and len(self.at) not in (2, 3):
+            raise ValueError(f"at: give [eps_v, gamma] or [eps_v, gamma, gamma_xy], got "
+                             f"{len(self.at)} numbers")
         if (self.snapshot is not None or self.at) and self.kind() != "checkpoint":
             raise ValueError("snapshot and at choose among a checkpoint's stored states")
         path = Path(self.path)
@@ -107,7 +109,7 @@ def _with_density(state, density: float):
     from granular_cli.state import State
 
     return State.from_radii(state.positions, state.radii, state.box, density=density,
-                            box_ref=state.box_ref)
+                            box_ref=state.box_ref, tilt=state.tilt, tilt_ref=state.tilt_ref)
 
 
 def run(state, params: LoadParams, ctx) -> StageResult:
@@ -120,6 +122,7 @@ def run(state, params: LoadParams, ctx) -> StageResult:
                          f"{state.n} disks (leave n out to take the file's)")
     if params.reset_strain:
         state.box_ref[:] = state.box
+        state.tilt_ref = state.tilt
     if not ctx.law.frictional:
         state.tangential_spring[:] = 0.0
     ctx.message(f"loaded {state.n} disks from {params.file} ({info['format']}"

@@ -110,6 +110,13 @@ def import_cmd(
              "file's density (LAMMPS) or mass (XYZ) column")] = None,
     frame: Annotated[int, typer.Option(
         help="the frame of an extended XYZ file (0-based; -1: the last)")] = -1,
+    law_name: Annotated[str, typer.Option(
+        "--law", metavar="hooke|hertz_mindlin",
+        help="the contact law (laws.py): hooke (gran/hooke/history) or hertz_mindlin "
+             "(gran/hertz/history: every force times sqrt(R_eff overlap))")] = "hooke",
+    max_overlap: Annotated[Optional[float], typer.Option(
+        help="hertz_mindlin only: the overlap, as a fraction of a_i + a_j, the time-step bound "
+             "is designed for (default 0.05)")] = None,
 ):
     """Read a LAMMPS data file or an extended XYZ frame into a checkpoint (stage "import").
 
@@ -117,27 +124,36 @@ def import_cmd(
     format has the tangential contact history: every contact starts with an unstretched spring.
     """
     from ..interop import import_lammps, import_xyz
+    from ..laws import LAWS
     from ..state import ContactLaw
 
     if density is not None and not density > 0:
         raise InputError(f"--density must be > 0, got {density:g}")
+    if law_name not in LAWS:
+        raise InputError(f"--law: unknown contact law {law_name!r}; one of: {', '.join(LAWS)}")
+    if max_overlap is not None and "max_overlap" not in LAWS[law_name].parameters:
+        raise InputError(f"--max-overlap is a parameter of the law hertz_mindlin, not of "
+                         f"{law_name}")
     try:
-        law = ContactLaw(kn, kt, mu, gamma_n, gamma_t)
+        law = ContactLaw(kn, kt, mu, gamma_n, gamma_t, name=law_name, max_overlap=max_overlap)
     except ValueError as exc:
-        raise InputError(f"--{str(exc).split(': ', 1)[1].replace('_', '-')}") from None
+        name, _, problem = str(exc).split(": ", 1)[1].partition(" ")
+        raise InputError(f"--{name.replace('_', '-')} {problem}") from None
     box = "box {0:.6g} x {1:.6g}"
     if data.suffix.lower() in XYZ_SUFFIXES:
         info = import_xyz(data, output, law, frame, density)
         e, g = info["strain"]
         _say(f"{info['data']} -> {info['output']} (stage import, frame {info['frame']} of "
              f"{info['frames']}, N = {info['N']}, {box.format(*info['box'])}, phi = "
-             f"{info['phi']:.6g}, eps_v = {e:.6g}, gamma = {g:.6g}, no tangential history)")
+             f"{info['phi']:.6g}, eps_v = {e:.6g}, gamma = {g:.6g}, law {law.name}, no "
+             f"tangential history)")
     else:
         if frame != -1:
             raise InputError("--frame is for extended XYZ files (.xyz, .extxyz)")
         info = import_lammps(data, output, law, density)
         _say(f"{info['data']} -> {info['output']} (stage import, N = {info['N']}, "
              f"{box.format(*info['box'])}, phi = {info['phi']:.6g}, velocities "
-             f"{'read' if info['velocities'] else 'zero'}, no tangential history)")
+             f"{'read' if info['velocities'] else 'zero'}, law {law.name}, no tangential "
+             f"history)")
     for note in info["notes"]:
         _say(f"note: {note}")

@@ -79,6 +79,8 @@ def _render_full(result: dict):
         notes.append(f"no-torque condition (method 1, paper's l): C1211 - C2111 = "
                      f"{_fmt(nt['C1211_minus_C2111'])}, (z phi/pi) kt <sin 2a> = "
                      f"{_fmt(nt['predicted'])} with <sin 2a> = {_fmt(nt['sin2'])}")
+    if "theory" in full and "assumes" in full["theory"]:
+        notes.append(f"theory: the paper's theory assumes {full['theory']['assumes']}")
     if "hessian" in full:
         notes.append(f"hessian: C_12kl - C_21kl against torque balance, residual "
                      f"{_fmt(full['hessian']['torque_identity'], 3)}")

@@ -171,6 +171,10 @@ def _save_import(source, output, state: State, law, params: dict, analysis: dict
 
     params = {"type": "import", "source": str(source), **params,
               **{name: getattr(law, name) for name in LAW_ATTRS}}
+    if law.name != "hooke":  # a Hookean import's params (and hash) as before laws had names
+        params["law"] = law.name
+        if law.max_overlap is not None:
+            params["max_overlap"] = law.max_overlap
     digest = hashlib.sha256(Path(source).read_bytes())
     digest.update(json.dumps(params, sort_keys=True).encode())
     save_checkpoint(output, state, law, stage="import", stage_index=0,

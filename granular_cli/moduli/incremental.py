@@ -27,6 +27,7 @@ import numpy as np
 from ..conventions import pressure_shear
 from ..simulation import RelaxResult, Simulation, default_dt
 from ..state import ContactLaw, State
+from ..timestep import design_factor, reference_stiffness
 from . import (DEFAULT_CAP_TOL, DEFAULT_DELTA, DEFAULT_FTOL, DEFAULT_MD_DAMPING, DEFAULT_STEP,
                DEFAULT_SUBSTEPS, MD_MAX_STEPS, RELAX_MODES)
 from .cap import at_cap
@@ -75,18 +76,24 @@ def incremental_moduli(state: State, law: ContactLaw, mode: str = "both",
 def relax_md(sim: Simulation, ftol: float = DEFAULT_FTOL, damping: float = DEFAULT_MD_DAMPING,
              max_steps: int = MD_MAX_STEPS, check_every: int = MD_CHECK_EVERY) -> RelaxResult:
     """Damped velocity Verlet from rest until ``max(|F|, |T|/a) <= ftol <f_n>`` and the kinetic
-    energy is at most ``N (ftol <f_n>)^2 / (2 kn)`` (the energy of a displacement error of
-    ``ftol <f_n> / kn`` per particle), or ``max_steps`` steps.
+    energy is at most ``N (ftol <f_n>)^2 / (2 k)`` (the energy of a displacement error of
+    ``ftol <f_n> / k`` per particle), or ``max_steps`` steps.
 
-    ``damping``: the background damping rate in units of ``sqrt(kn / m_min)`` (each velocity
-    decays as ``exp(-damping t)`` without forces). The time step is the engine's default. Returns
-    a ``RelaxResult`` whose ``iterations`` are MD steps (status 'converged' or 'max_iter').
+    ``k`` is the normal stiffness of the stiffest contact, ``timestep.reference_stiffness``: kn
+    for Hooke, ``(3/2) kn sqrt(R_eff d)`` at the stiffest contact for Hertz-Mindlin (the larger of
+    the law's design overlap and the packing's largest, ``Simulation.stiffest_factor``), the
+    stiffness of the engine's time step and of FIRE's. ``damping``: the background damping rate
+    in units of ``sqrt(k / m_min)`` (each velocity decays as ``exp(-damping t)`` without forces).
+    The time step is the engine's default. Returns a ``RelaxResult`` whose ``iterations`` are MD
+    steps (status 'converged' or 'max_iter').
     """
     s, law = sim.state, sim.law
     s.velocities[:] = 0.0
     s.angular_velocities[:] = 0.0
-    rate = damping * math.sqrt(law.kn / float(s.masses.min()))
-    dt = default_dt(s, law)
+    factor = sim.stiffest_factor()
+    k_ref = reference_stiffness(law, design_factor(s, law, factor))
+    rate = damping * math.sqrt(k_ref / float(s.masses.min()))
+    dt = default_dt(s, law, factor)
     steps = 0
     while True:
         c = sim.contacts()
@@ -97,8 +104,8 @@ def relax_md(sim: Simulation, ftol: float = DEFAULT_FTOL, damping: float = DEFAU
         mean_fn = float(np.mean(c.fn)) if c.count else 0.0
         ke = 0.5 * float(np.sum(s.masses[:, None] * s.velocities**2))
         ke += 0.5 * float(np.sum(s.inertia * s.angular_velocities**2))
-        target = max(ftol * mean_fn, ftol * 1e-8 * law.kn * float(np.mean(s.radii)))
-        if residual <= target and ke <= 0.5 * s.n * target**2 / law.kn:
+        target = max(ftol * mean_fn, ftol * 1e-8 * k_ref * float(np.mean(s.radii)))
+        if residual <= target and ke <= 0.5 * s.n * target**2 / k_ref:
             status = "converged"
             break
         if steps >= max_steps:

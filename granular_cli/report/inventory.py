@@ -106,10 +106,28 @@ def _path_notes(runs: Runs) -> list[str]:
     return notes
 
 
+def law_notes(runs: Runs) -> list[str]:
+    """A contact law other than Hooke's: the theory the report prints assumes Hooke."""
+    laws = {}
+    for m in runs.members:
+        for st in m.stages.values():
+            name = getattr(st.law, "name", "hooke")
+            if st.law is not None and name != "hooke":
+                laws.setdefault(name, st.law)
+    return [f"the contact law is {name} (kn = {law.kn:g}, kt = {law.kt:g}): the paper's theory "
+            "in this report (the first-order G/E = (1 + kt/kn)/2 and -A/E = -gamma/(2 eps_v) "
+            "lines and values, the general form) assumes Hookean springs, one kn and one kt for "
+            "every contact, and is evaluated with the law's coefficients; methods 1 and 3 use "
+            "each contact's tangent stiffness at its overlap, (3/2) kn sqrt(R_eff d) and "
+            "kt sqrt(R_eff d), so theory and measurement are not the same model"
+            for name, law in sorted(laws.items())]
+
+
 def data_notes(runs: Runs) -> list[str]:
-    """Every note on the data, in order: unreadable files, unused stages, branches not of the
-    paper, truncated ensembles, the shear paths, plastic probe points."""
-    notes = [f"unreadable checkpoint skipped: {s}" for m in runs.members for s in m.skipped]
+    """Every note on the data, in order: the contact law, unreadable files, unused stages,
+    branches not of the paper, truncated ensembles, the shear paths, plastic probe points."""
+    notes = law_notes(runs)
+    notes += [f"unreadable checkpoint skipped: {s}" for m in runs.members for s in m.skipped]
     for r in runs.runs:
         notes += r.notes
     for k in runs.shear_keys():

@@ -51,7 +51,9 @@ def context(runs: Runs) -> str:
     kind = ("single run" if not runs.ensemble else
             f"ensemble of {len(runs.runs)} runs: " + ", ".join(m.name for m in runs.members))
     law = first.law
-    return (f"{kind}; N = {first.state.n} disks, kn = {law.kn:g}, kt = {law.kt:g}, "
+    name = getattr(law, "name", "hooke")
+    return (f"{kind}; N = {first.state.n} disks, contact law {name}, kn = {law.kn:g}, "
+            f"kt = {law.kt:g}, "
             f"mu = {law.mu:g}. Signs: compression negative, P = -(s11 + s22)/2, "
             "tau = -(s11 - s22)/2, (dP, dtau) = -[[E, A'], [A, G]] (deps_v, dgamma); gamma >= 0 "
             "stretches x.")
