@@ -58,11 +58,14 @@ def _plot(path, curves):
         else:
             shear = kind == "shear"
             x = np.asarray(t["gamma"]) if shear else -np.asarray(t["eps_v"])
+            name = stem
+            if shear and "gamma_xy" in t and np.ptp(t["gamma_xy"]) > np.ptp(t["gamma"]):
+                x, name = np.asarray(t["gamma_xy"]), f"{stem} (against gamma_xy)"  # simple shear
             ax = axes[1] if shear else axes[0]
-            ax.plot(x, t["fabric_E"], "-", label=f"{stem} fabric E")
-            ax.plot(x, t["fabric_G"], "--", label=f"{stem} fabric G")
+            ax.plot(x, t["fabric_E"], "-", label=f"{name} fabric E")
+            ax.plot(x, t["fabric_G"], "--", label=f"{name} fabric G")
     axes[0].set_xlabel(r"$-\epsilon_v$")
-    axes[1].set_xlabel(r"$\gamma$")
+    axes[1].set_xlabel(r"$\gamma$ (simple shear: $\gamma_{xy}$)")
     for ax in axes:
         ax.set_ylabel(r"modulus [$k_n$]")
         ax.legend(fontsize=7)
