@@ -202,7 +202,8 @@ def force_network_figure(state: State, law: ContactLaw, title: str = ""):
 
 @dataclass
 class StageCurve:
-    """One stage's recorded path: ``coordinate`` is "eps_v" or "gamma", the one that changes."""
+    """One stage's recorded path: ``coordinate`` is "eps_v", "gamma" or "gamma_xy" (a simple
+    shear of the tilted cell), the one that changes most."""
 
     path: Path
     stage: str
@@ -213,6 +214,7 @@ class StageCurve:
     gamma: np.ndarray
     P: np.ndarray
     tau: np.ndarray
+    gamma_xy: np.ndarray | None = None
 
 
 SERIES = ("eps_v", "gamma", "P", "tau")
@@ -233,10 +235,12 @@ def run_curves(folder) -> list[StageCurve]:
         if not all(k in ck.series for k in SERIES) or len(ck.series["P"]) < 2:
             continue
         s = {k: np.asarray(ck.series[k], float) for k in SERIES}
-        span_e, span_g = np.ptp(s["eps_v"]), np.ptp(s["gamma"])
+        if "gamma_xy" in ck.series:
+            s["gamma_xy"] = np.asarray(ck.series["gamma_xy"], float)
+        spans = {k: float(np.ptp(s[k])) for k in ("eps_v", "gamma", "gamma_xy") if k in s}
+        coordinate = max(spans, key=lambda k: (spans[k], k == "eps_v"))  # ties: eps_v
         curves.append(StageCurve(path, str(attrs["stage"]), int(attrs["stage_index"]),
-                                 bool(attrs["complete"]), "eps_v" if span_e >= span_g else "gamma",
-                                 **s))
+                                 bool(attrs["complete"]), coordinate, **s))
     if not curves:
         raise InputError(f"{folder}: no checkpoint with a recorded path (series eps_v, gamma, P "
                          f"and tau)")
@@ -244,23 +248,24 @@ def run_curves(folder) -> list[StageCurve]:
 
 
 def stress_strain_figure(folder):
-    """P and tau against -eps_v (compression stages) and against gamma (shear stages) of a run
-    folder: ``(Figure, caption)``."""
+    """P and tau against -eps_v (compression stages), against gamma (shear stages) and against
+    gamma_xy (simple shear) of a run folder: ``(Figure, caption)``."""
     curves = run_curves(folder)
-    panels = [c for c in ("eps_v", "gamma") if any(k.coordinate == c for k in curves)]
+    panels = [c for c in ("eps_v", "gamma", "gamma_xy") if any(k.coordinate == c for k in curves)]
     fig = new_figure(figsize=(5.2 * len(panels) + 0.6, 4.4), layout="constrained")
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     described = []
     for ax, coord in zip(axes, panels):
         for k, c in enumerate(x for x in curves if x.coordinate == coord):
-            x = -c.eps_v if coord == "eps_v" else c.gamma
+            x = -c.eps_v if coord == "eps_v" else getattr(c, coord)
             colour = f"C{k % 10}"
             name = f"{c.path.stem}{'' if c.complete else ' (in progress)'}"
             ax.plot(x, c.P, "-", color=colour, label=f"P, {name}")
             ax.plot(x, c.tau, "--", color=colour, label=f"tau, {name}")
             described.append(f"{c.path.name} ({c.stage}, {len(c.P)} points, {coord} from "
                              f"{getattr(c, coord)[0]:.4g} to {getattr(c, coord)[-1]:.4g})")
-        ax.set_xlabel("-eps_v (compression)" if coord == "eps_v" else "gamma (shear)")
+        ax.set_xlabel({"eps_v": "-eps_v (compression)", "gamma": "gamma (shear)",
+                       "gamma_xy": "gamma_xy (simple shear)"}[coord])
         ax.set_ylabel("stress / kn")
         ax.axhline(0.0, color="0.7", linewidth=0.6)
         ax.legend(fontsize=8)

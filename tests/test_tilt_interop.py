@@ -190,3 +190,13 @@ def test_a_simple_shear_stage_writes_its_xyz_trajectory(tmp_path):
     assert np.array_equal(last.positions[:, :2],
                           wrap_tilted(ck.state.positions, ck.state.box, ck.state.tilt))
     assert math.isclose(last.cell.array[1, 0] / last.cell.array[1, 1], 0.02, abs_tol=1e-14)
+    # the run folder's stress-strain curves: the simple shear against gamma_xy
+    from granular_cli.plots import run_curves, stress_strain_figure
+
+    [curve] = [c for c in run_curves(out) if c.stage == "shear"]
+    assert curve.coordinate == "gamma_xy"
+    fig, caption = stress_strain_figure(out)
+    ax = next(a for a in fig.axes if a.get_xlabel() == "gamma_xy (simple shear)")
+    x = ax.get_lines()[0].get_xdata()
+    np.testing.assert_allclose(x, ck.series["gamma_xy"], rtol=0, atol=0)
+    assert "gamma_xy from 0 to 0.02" in caption
