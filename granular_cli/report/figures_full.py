@@ -33,6 +33,8 @@ from .rules import ROUND_OFF
 from .stats import fit_line
 
 MAX_PATH_POINTS = 12  # stored states of one path the report computes the tensor at
+PATH_LINES = ("-", "--", ":", "-.")  # the lines of the paths, in order
+LINE_NAMES = {"-": "full", "--": "dashed", ":": "dotted", "-.": "dash-dotted"}
 SHOWN = ("C1211", "C1222", "C2111")  # the components drawn against gamma_xy
 COMPONENT_COLOR = {"C1211": "C0", "C1222": "C3", "C2111": "C2"}
 MEASURED = ("hessian", "incremental")  # the measured methods, if present
@@ -175,12 +177,13 @@ def fig_full_tensor(runs: Runs):
     fig, axes = figure_with_axes(13.0, 5.2, 1, 2)
     left, right = axes[0]
     described = []
-    for name, path, data, source in found:
+    for k, (name, path, data, source) in enumerate(found):
         x = data["gamma_xy"]
+        ls = PATH_LINES[k % len(PATH_LINES)]
         for comp in SHOWN:
             color = COMPONENT_COLOR[comp]
             if f"theory_{comp}" in data:
-                left.plot(x, data[f"theory_{comp}"], "-", color=color, lw=1.2)
+                left.plot(x, data[f"theory_{comp}"], ls, color=color, lw=1.2)
             left.plot(x, data[f"fabric_{comp}"], "o", mfc="white", mec=color, ms=7, ls="none")
             for method in MEASURED:
                 if f"{method}_{comp}" in data:
@@ -190,7 +193,7 @@ def fig_full_tensor(runs: Runs):
                               **style)
         s2 = data["sin2"]
         order = np.argsort(s2)
-        right.plot(s2[order], data["torque_predicted"][order], "k-", lw=1.2)
+        right.plot(s2[order], data["torque_predicted"][order], ls, color="k", lw=1.2)
         right.plot(s2, data["torque_fabric"], "o", mfc="white", mec=DEF_STYLE["fabric"][2], ms=7,
                    ls="none")
         for method in MEASURED:
@@ -201,8 +204,10 @@ def fig_full_tensor(runs: Runs):
         hooke = getattr(path.law, "name", "hooke") == "hooke"
         checks = tensor_checks(data)
         who = f"{name}, " if runs.ensemble else ""
-        described.append(f"{who}stage {path.stage} ({checks['points']} points from {source}; "
-                         f"gamma_xy {checks['gamma_xy'][0]:.3g} to {checks['gamma_xy'][1]:.3g}): "
+        lines = f"{LINE_NAMES[ls]} lines, " if len(found) > 1 else ""
+        described.append(f"{who}stage {path.stage} ({lines}{checks['points']} points from "
+                         f"{source}; gamma_xy {checks['gamma_xy'][0]:.3g} to "
+                         f"{checks['gamma_xy'][1]:.3g}): "
                          + "; ".join(_sentences(checks, hooke)) + ".")
     for ax in (left, right):
         ax.axhline(0.0, color="0.6", ls=":", lw=1)
