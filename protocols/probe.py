@@ -47,7 +47,8 @@ class ProbeParams(StageParams):
     relax: Literal[tuple(RELAX_MODES)] = Field("fire", description="relaxation of the one-sided "
                                                "tests: FIRE, or damped MD")
     md_damping: float = Field(DEFAULT_MD_DAMPING, gt=0, description="background damping of relax "
-                              "= 'md', in units of sqrt(kn / m_min)")
+                              "= 'md', in units of sqrt(k / m_min), k = kn (hooke) or "
+                              "the stiffest contact's (3/2) kn sqrt(R_eff d) (hertz_mindlin)")
     delta: float = Field(DEFAULT_DELTA, gt=0, lt=0.01,
                          description="strain increment of the central differences")
     cap_tol: float = Field(DEFAULT_CAP_TOL, ge=0, lt=1, description="a contact with |f_t| >= "

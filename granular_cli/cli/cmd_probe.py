@@ -211,7 +211,8 @@ def probe_cmd(
     relax: Annotated[Relax, typer.Option(
         help="relaxation of the one-sided tests: FIRE, or damped MD")] = Relax("fire"),
     md_damping: Annotated[float, typer.Option(
-        help="background damping of --relax md, in units of sqrt(kn/m_min)")] = DEFAULT_MD_DAMPING,
+        help="background damping of --relax md, in units of sqrt(k/m_min) (k: kn, or the "
+             "stiffest Hertz-Mindlin contact's (3/2) kn sqrt(R_eff d))")] = DEFAULT_MD_DAMPING,
     delta: Annotated[float, typer.Option(
         help="strain increment of the central differences (incremental_central), "
              "0 < delta < 0.01")] = DEFAULT_DELTA,

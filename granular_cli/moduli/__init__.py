@@ -64,7 +64,8 @@ RELAX_MODES = ("fire", "md")
 # stick, an error that does not shrink with the step; k parts cut it about k-fold. At step 1e-4
 # on the N = 1000 paper states, 10 parts are within 2% (A') and 0.2% (G) of 30 (docs/probe.md).
 DEFAULT_SUBSTEPS = 10
-# Damped MD (relax = "md"): background damping rate in units of sqrt(kn / m_min), and the most
+# Damped MD (relax = "md"): background damping rate in units of sqrt(k / m_min) (k = kn, or the
+# stiffest contact's for Hertz-Mindlin: timestep.reference_stiffness), and the most
 # steps it may take per relaxation.
 DEFAULT_MD_DAMPING = 0.5
 MD_MAX_STEPS = 2_000_000
