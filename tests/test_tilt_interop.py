@@ -200,3 +200,15 @@ def test_a_simple_shear_stage_writes_its_xyz_trajectory(tmp_path):
     x = ax.get_lines()[0].get_xdata()
     np.testing.assert_allclose(x, ck.series["gamma_xy"], rtol=0, atol=0)
     assert "gamma_xy from 0 to 0.02" in caption
+
+
+def test_import_of_a_tilted_xyz_frame_keeps_the_cell(tmp_path, path_states, cli):
+    state = path_states[2]
+    path = write_xyz(tmp_path / "t.xyz", state)
+    result = cli("import", path, tmp_path / "t.h5")
+    assert result.exit_code == 0, result.output
+    assert f"tilt {state.tilt:.6g}" in result.stdout and "gamma_xy = 0.3," in result.stdout
+    ck = load_checkpoint(tmp_path / "t.h5")
+    assert ck.state.tilt == state.tilt and ck.state.tilt_ref == 0.0
+    assert np.array_equal(ck.state.positions, wrap_tilted(state.positions, state.box,
+                                                          state.tilt))

@@ -143,9 +143,11 @@ def import_cmd(
     if data.suffix.lower() in XYZ_SUFFIXES:
         info = import_xyz(data, output, law, frame, density)
         e, g = info["strain"]
+        tilt = (f" tilt {info['tilt']:.6g}" if info["tilt"] else "")
+        shear = (f", gamma_xy = {info['gamma_xy']:.6g}" if info["gamma_xy"] else "")
         _say(f"{info['data']} -> {info['output']} (stage import, frame {info['frame']} of "
-             f"{info['frames']}, N = {info['N']}, {box.format(*info['box'])}, phi = "
-             f"{info['phi']:.6g}, eps_v = {e:.6g}, gamma = {g:.6g}, law {law.name}, no "
+             f"{info['frames']}, N = {info['N']}, {box.format(*info['box'])}{tilt}, phi = "
+             f"{info['phi']:.6g}, eps_v = {e:.6g}, gamma = {g:.6g}{shear}, law {law.name}, no "
              f"tangential history)")
     else:
         if frame != -1:

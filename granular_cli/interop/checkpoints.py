@@ -209,7 +209,8 @@ def import_xyz(path, output, law, frame: int = -1, density: float | None = None)
     if parsed.ids is not None:
         analysis["ids"] = parsed.ids
     _save_import(path, output, s, law, {"density": density, "frame": index}, analysis)
-    eps_v, gamma = strain_from_box(s.box, s.box_ref)
+    eps_v, gamma, gamma_xy = state_strain(s)
     return {"data": str(path), "output": str(output), "N": s.n, "phi": s.packing_fraction,
-            "box": [float(v) for v in s.box], "frame": index, "frames": frames,
-            "strain": [eps_v, gamma], "notes": parsed.notes}
+            "box": [float(v) for v in s.box], "tilt": float(s.tilt), "frame": index,
+            "frames": frames, "strain": [eps_v, gamma], "gamma_xy": gamma_xy,
+            "notes": parsed.notes}
