@@ -10,6 +10,7 @@ import pytest
 from conftest import GENERATE, write_experiment
 from test_full_tensor import FRICTIONAL, FRICTIONLESS, crystal
 
+from granular_cli.conventions import TENSOR_COMPONENTS
 from granular_cli.report import load_runs, write_report
 from granular_cli.report.figures_full import fig_full_tensor, path_tensor, tensor_checks
 from granular_cli.report.load import Member, RunData, Runs, SimplePath
@@ -139,3 +140,34 @@ def test_the_probe_table_and_the_stored_states_give_the_same_tensor(run_folder):
     for key in ("fabric_C1211", "hessian_C1211", "hessian_C2111", "theory_C1222", "sin2",
                 "torque_fabric", "torque_predicted", "torque_hessian"):
         np.testing.assert_allclose(computed[key][at], from_probe[key], rtol=1e-12, atol=1e-15)
+
+
+def test_a_method_2_value_far_off_the_axes_is_drawn_at_the_edge_and_named(frictional):
+    """A probe table of mode full (here the crystal's numbers, method 2 a copy of method 3 with
+    one value far off): the axes keep the scale of methods 1 and 3, the caption names it."""
+    _, data, _ = frictional
+    table = {"gamma_xy": data["gamma_xy"], "full_fabric_no_torque_sin2": data["sin2"],
+             "full_fabric_no_torque_C1211_minus_C2111": data["torque_fabric"],
+             "full_fabric_no_torque_predicted": data["torque_predicted"]}
+    for method in ("fabric", "theory", "hessian"):
+        for name in TENSOR_COMPONENTS:
+            table[f"full_{method}_{name}"] = data[f"{method}_{name}"]
+    for name in TENSOR_COMPONENTS:
+        table[f"full_incremental_{name}"] = data[f"hessian_{name}"].copy()
+    table["full_incremental_C2111"][2] = -25.0
+    path = SimplePath(stage=2, series={}, states=[], law=FRICTIONAL, probe=table)
+    runs = Runs(None, [RunData(Member("p", None, {}), None, {}, 1.0, 0.5, simple_shears=[path])])
+    fig, caption = fig_full_tensor(runs)
+    left = fig.axes[0]
+    lo, hi = left.get_ylim()
+    assert -0.1 < lo < 0 < hi < 0.1  # the scale of methods 1 and 3, not of the outlier
+    assert ("2 value(s) of method 2 lie beyond them, drawn as triangles at the edge: C2111 = -25 "
+            "at gamma_xy = 0.01; C1211 - C2111 = 25 at <sin 2a> = 0.005.") in caption
+    assert "the probe stage of stage 2 (mode full)" in caption
+    edge = [line for line in left.get_lines() if line.get_marker() == "v"]
+    assert len(edge) == 1 and edge[0].get_ydata()[0] == lo
+    edge = [line for line in fig.axes[1].get_lines() if line.get_marker() == "^"]
+    assert len(edge) == 1 and edge[0].get_ydata()[0] == fig.axes[1].get_ylim()[1]
+    # method 2's torque here is method 3's: the same numbers in the caption
+    checks = tensor_checks(path_tensor(path)[0])
+    assert checks["torque"]["incremental"]["max"] > 20  # C1211 - C2111 of the off value

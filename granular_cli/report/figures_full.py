@@ -176,6 +176,12 @@ def fig_full_tensor(runs: Runs):
         return None
     fig, axes = figure_with_axes(13.0, 5.2, 1, 2)
     left, right = axes[0]
+    scale = max(float(np.nanmax(np.abs(d["fabric_C1111"]))) for _, _, d, _ in found)
+    left_lim = _limits([d[f"{m}_{c}"] for _, _, d, _ in found for c in SHOWN
+                        for m in ("fabric", "theory", "hessian") if f"{m}_{c}" in d], scale)
+    right_lim = _limits([d[k] for _, _, d, _ in found for k in
+                         ("torque_fabric", "torque_predicted", "torque_hessian") if k in d], scale)
+    outside = []  # method 2's values beyond the axes, named in the caption
     described = []
     for k, (name, path, data, source) in enumerate(found):
         x = data["gamma_xy"]
@@ -189,8 +195,9 @@ def fig_full_tensor(runs: Runs):
                 if f"{method}_{comp}" in data:
                     marker, _, _ = DEF_STYLE[DEFINITION[method]]
                     style = {"mew": 1.4} if marker in "x+" else {}
-                    left.plot(x, data[f"{method}_{comp}"], marker, color=color, ms=7, ls="none",
-                              **style)
+                    out = _plot_clipped(left, x, data[f"{method}_{comp}"], left_lim, marker,
+                                        color=color, ms=7, ls="none", **style)
+                    outside += [f"{comp} = {v:.3g} at gamma_xy = {g:.3g}" for g, v in out]
         s2 = data["sin2"]
         order = np.argsort(s2)
         right.plot(s2[order], data["torque_predicted"][order], ls, color="k", lw=1.2)
@@ -199,8 +206,10 @@ def fig_full_tensor(runs: Runs):
         for method in MEASURED:
             if f"torque_{method}" in data:
                 marker, _, color = DEF_STYLE[DEFINITION[method]]
-                right.plot(s2, data[f"torque_{method}"], marker, color=color, ms=7, ls="none",
-                           **({"mew": 1.4} if marker in "x+" else {}))
+                out = _plot_clipped(right, s2, data[f"torque_{method}"], right_lim, marker,
+                                    color=color, ms=7, ls="none",
+                                    **({"mew": 1.4} if marker in "x+" else {}))
+                outside += [f"C1211 - C2111 = {v:.3g} at <sin 2a> = {s:.3g}" for s, v in out]
         hooke = getattr(path.law, "name", "hooke") == "hooke"
         checks = tensor_checks(data)
         who = f"{name}, " if runs.ensemble else ""
@@ -209,6 +218,8 @@ def fig_full_tensor(runs: Runs):
                          f"{source}; gamma_xy {checks['gamma_xy'][0]:.3g} to "
                          f"{checks['gamma_xy'][1]:.3g}): "
                          + "; ".join(_sentences(checks, hooke)) + ".")
+    left.set_ylim(*left_lim)
+    right.set_ylim(*right_lim)
     for ax in (left, right):
         ax.axhline(0.0, color="0.6", ls=":", lw=1)
     left.set_xlabel(r"$\gamma_{xy} = F_{xy}/F_{yy}$ (simple shear of the tilted cell)")
@@ -254,5 +265,31 @@ def fig_full_tensor(runs: Runs):
         + ". Right: the no-torque check, C1211 - C2111 against <sin 2a> of the force-bearing "
         "contacts; the paper's closed forms assume <sin 2a> = 0, and the line is "
         "(z phi_paper/pi) kt <sin 2a>, which method 1's C1211 - C2111 equals exactly (the disks "
-        "do not turn in an affine step). " + " ".join(described))
+        "do not turn in an affine step). " + " ".join(described)
+        + (f" The axes span the values of method 1, the general form and method 3 and as much "
+           f"again on each side; {len(outside)} value(s) of method 2 lie beyond them, drawn as "
+           f"triangles at the edge: " + "; ".join(outside) + "." if outside else ""))
     return fig, caption
+
+
+def _limits(arrays, scale: float) -> tuple[float, float]:
+    """The y range of the given values widened by their span on each side (at least 1e-6 of
+    ``scale``, so that a range of zeros is an axis)."""
+    values = np.concatenate([np.asarray(a, float).ravel() for a in arrays])
+    values = values[np.isfinite(values)]
+    lo, hi = (float(values.min()), float(values.max())) if len(values) else (0.0, 0.0)
+    span = max(hi - lo, 1e-6 * scale, 1e-300)
+    return lo - span, hi + span
+
+
+def _plot_clipped(ax, x, y, lim, marker, **style) -> list[tuple[float, float]]:
+    """``y`` against ``x`` where inside ``lim``; points beyond it as triangles on the edge.
+    Returns the ``(x, y)`` beyond."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    inside = (y >= lim[0]) & (y <= lim[1])
+    ax.plot(x[inside], y[inside], marker, **style)
+    for edge, tri, mask in ((lim[1], "^", y > lim[1]), (lim[0], "v", y < lim[0])):
+        if mask.any():
+            ax.plot(x[mask], np.full(int(mask.sum()), edge), tri, clip_on=False,
+                    **{k: v for k, v in style.items() if k != "mew"})
+    return [(float(a), float(b)) for a, b in zip(x[~inside], y[~inside])]
