@@ -34,16 +34,17 @@ def _format_of(output: Path, fmt: Optional[Format]) -> str:
                      f"give --format lammps-data, xyz, lammps-dump or contacts")
 
 
-def parse_strain(text: str, option: str = "--at") -> tuple[float, float]:
-    """``"eps_v,gamma"`` as two finite numbers; InputError naming the option otherwise."""
+def parse_strain(text: str, option: str = "--at") -> tuple[float, ...]:
+    """``"eps_v,gamma"`` or ``"eps_v,gamma,gamma_xy"`` (a tilted cell's simple shear) as two or
+    three finite numbers; InputError naming the option otherwise."""
     parts = text.replace(" ", "").split(",")
     try:
         values = tuple(float(p) for p in parts)
     except ValueError:
         values = ()
-    if len(values) != 2 or not all(v == v and abs(v) != float("inf") for v in values):
-        raise InputError(f"{option}: expected eps_v,gamma (two numbers, e.g. -0.04,0.02), "
-                         f"got {text!r}")
+    if len(values) not in (2, 3) or not all(v == v and abs(v) != float("inf") for v in values):
+        raise InputError(f"{option}: expected eps_v,gamma or eps_v,gamma,gamma_xy (two or three "
+                         f"numbers, e.g. -0.04,0.02 or -0.04,0,0.02), got {text!r}")
     return values
 
 
@@ -51,7 +52,9 @@ def _states_text(info: dict) -> str:
     keys = info["states"]
     if len(keys) == 1:
         e, g = info["strains"][0]
-        return f"state {keys[0]} (eps_v = {e:.6g}, gamma = {g:.6g})"
+        xy = info["gamma_xy"][0]
+        return (f"state {keys[0]} (eps_v = {e:.6g}, gamma = {g:.6g}"
+                + (f", gamma_xy = {xy:.6g})" if xy != 0.0 else ")"))
     shown = keys if len(keys) <= 6 else keys[:2] + ["..."] + keys[-2:]
     return f"{len(keys)} frames: {' '.join(shown)}"
 
@@ -69,7 +72,8 @@ def export_cmd(
     snapshot: Annotated[Optional[str], typer.Option(
         help="the stored snapshot of this key (e.g. 000010 or 10; 'end': the end state)")] = None,
     at: Annotated[Optional[str], typer.Option(
-        help="the stored state nearest these strains, 'eps_v,gamma' (e.g. --at=-0.04,0.02)"),
+        help="the stored state nearest these strains, 'eps_v,gamma' (e.g. --at=-0.04,0.02), or "
+             "'eps_v,gamma,gamma_xy' for a simple-shear path (--at=-0.04,0,0.02)"),
     ] = None,
     all_snapshots: Annotated[bool, typer.Option(
         "--all-snapshots", help="every stored state, one frame each, the end state last "
@@ -106,6 +110,13 @@ def import_cmd(
              "file's density (LAMMPS) or mass (XYZ) column")] = None,
     frame: Annotated[int, typer.Option(
         help="the frame of an extended XYZ file (0-based; -1: the last)")] = -1,
+    law_name: Annotated[str, typer.Option(
+        "--law", metavar="hooke|hertz_mindlin",
+        help="the contact law (laws.py): hooke (gran/hooke/history) or hertz_mindlin "
+             "(gran/hertz/history: every force times sqrt(R_eff overlap))")] = "hooke",
+    max_overlap: Annotated[Optional[float], typer.Option(
+        help="hertz_mindlin only: the overlap, as a fraction of a_i + a_j, the time-step bound "
+             "is designed for (default 0.05)")] = None,
 ):
     """Read a LAMMPS data file or an extended XYZ frame into a checkpoint (stage "import").
 
@@ -113,27 +124,38 @@ def import_cmd(
     format has the tangential contact history: every contact starts with an unstretched spring.
     """
     from ..interop import import_lammps, import_xyz
+    from ..laws import LAWS
     from ..state import ContactLaw
 
     if density is not None and not density > 0:
         raise InputError(f"--density must be > 0, got {density:g}")
+    if law_name not in LAWS:
+        raise InputError(f"--law: unknown contact law {law_name!r}; one of: {', '.join(LAWS)}")
+    if max_overlap is not None and "max_overlap" not in LAWS[law_name].parameters:
+        raise InputError(f"--max-overlap is a parameter of the law hertz_mindlin, not of "
+                         f"{law_name}")
     try:
-        law = ContactLaw(kn, kt, mu, gamma_n, gamma_t)
+        law = ContactLaw(kn, kt, mu, gamma_n, gamma_t, name=law_name, max_overlap=max_overlap)
     except ValueError as exc:
-        raise InputError(f"--{str(exc).split(': ', 1)[1].replace('_', '-')}") from None
+        name, _, problem = str(exc).split(": ", 1)[1].partition(" ")
+        raise InputError(f"--{name.replace('_', '-')} {problem}") from None
     box = "box {0:.6g} x {1:.6g}"
     if data.suffix.lower() in XYZ_SUFFIXES:
         info = import_xyz(data, output, law, frame, density)
         e, g = info["strain"]
+        tilt = (f" tilt {info['tilt']:.6g}" if info["tilt"] else "")
+        shear = (f", gamma_xy = {info['gamma_xy']:.6g}" if info["gamma_xy"] else "")
         _say(f"{info['data']} -> {info['output']} (stage import, frame {info['frame']} of "
-             f"{info['frames']}, N = {info['N']}, {box.format(*info['box'])}, phi = "
-             f"{info['phi']:.6g}, eps_v = {e:.6g}, gamma = {g:.6g}, no tangential history)")
+             f"{info['frames']}, N = {info['N']}, {box.format(*info['box'])}{tilt}, phi = "
+             f"{info['phi']:.6g}, eps_v = {e:.6g}, gamma = {g:.6g}{shear}, law {law.name}, no "
+             f"tangential history)")
     else:
         if frame != -1:
             raise InputError("--frame is for extended XYZ files (.xyz, .extxyz)")
         info = import_lammps(data, output, law, density)
         _say(f"{info['data']} -> {info['output']} (stage import, N = {info['N']}, "
              f"{box.format(*info['box'])}, phi = {info['phi']:.6g}, velocities "
-             f"{'read' if info['velocities'] else 'zero'}, no tangential history)")
+             f"{'read' if info['velocities'] else 'zero'}, law {law.name}, no tangential "
+             f"history)")
     for note in info["notes"]:
         _say(f"note: {note}")
