@@ -238,9 +238,11 @@ def stage_parameters(stage) -> dict:
         if key == "type":
             continue
         required = field.is_required()
+        default = None if required else field.get_default(call_default_factory=True)
+        if hasattr(default, "model_dump"):  # a table of settings: its own defaults
+            default = default.model_dump(mode="json")
         entry = {"type": _type_name(field.annotation), "required": required,
-                 "default": None if required else field.get_default(call_default_factory=True),
-                 "description": field.description}
+                 "default": default, "description": field.description}
         choices = _choices(field.annotation)
         if choices is not None:
             entry["choices"] = choices
