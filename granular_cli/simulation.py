@@ -1,26 +1,30 @@
-"""``Simulation``: the public wrapper that checks inputs, owns work arrays and calls the kernels."""
+"""``Simulation``: the public wrapper that checks inputs, owns work arrays and calls the kernels.
+
+Its neighbour list and integrators are here; the affine maps of the cell are in cell_maps.py,
+the contacts and observables in readout.py, the parameters and results of FIRE in
+relaxation.py. Every public name of those is importable from here too."""
 
 from __future__ import annotations
 
 import math
 import os
 import time
-from dataclasses import dataclass
 
 import numba
 import numpy as np
 
-from .conventions import (box_from_strain, cell_from_strain, gamma_xy_of, pressure_shear,
-                          strain_from_box, strain_of_cell)
+from .cell_maps import CellMaps
+from .contacts import Contacts  # noqa: F401 (part of this module's API)
 from .engine import _config as cfg
 from .engine.arrays import ParticleArrays, VerletArrays
-from .engine.forces import _affine_slip, _incidence
+from .engine.forces import _incidence
 from .engine.neighbors import NeighborList, _carry_springs
-from .engine.observables import _contacts
 from .errors import SimulationError  # noqa: F401 (defined there so the CLI need not import numba)
+from .readout import Readout, rattlers  # noqa: F401 (part of this module's API)
+from .relaxation import (CELL_MASS_OF_MEAN, STRESS_FLOOR, CellControl,  # noqa: F401
+                         FireParams, RelaxResult, _STATUS, _fire_cell_kernel)
 from .timestep import stability_dt, stability_formula  # noqa: F401 (part of this module's API)
 from .timestep import design_factor, reference_stiffness
-from .contacts import Contacts
 from .state import ContactLaw, State
 
 # Below this many particles the parallel kernels cost more than they save.
@@ -78,122 +82,7 @@ def default_dt(state: State, law: ContactLaw, factor: float | None = None) -> fl
                DT_OF_BOUND * stability_dt(state, law, factor=p))
 
 
-@dataclass
-class RelaxResult:
-    """Outcome of a FIRE relaxation. ``status`` is 'converged', 'max_iter', 'stalled' or
-    'nonfinite'; ``residual`` the largest |F| or |T|/a, ``mean_fn`` the mean normal force."""
-
-    status: str
-    iterations: int
-    residual: float
-    mean_fn: float
-    contacts: int
-    stress_residual: float = 0.0  # with a CellControl: largest |sigma : D_a - s_a|, else 0
-
-    @property
-    def converged(self) -> bool:
-        return self.status == "converged"
-
-
-_STATUS = {cfg.STATUS_CONVERGED: "converged", cfg.STATUS_MAX_ITER: "max_iter",
-           cfg.STATUS_STALLED: "stalled", cfg.STATUS_NONFINITE: "nonfinite"}
-
-
-@dataclass
-class FireParams:
-    """FIRE 2.0 parameters (Guenole et al., Comput. Mater. Sci. 175, 109584, 2020, Table 1),
-    time steps in units of sqrt(m_min / kn)."""
-
-    dt_start: float = 0.1
-    dt_max: float = 0.35  # above ~0.5 the semi-implicit Euler step is unstable for the stiffest modes
-    dt_min: float = 0.002
-    f_inc: float = 1.1
-    f_dec: float = 0.5
-    alpha0: float = 0.25
-    f_alpha: float = 0.99
-    n_delay: int = 20
-    n_neg_max: int = 2000
-
-
-# Stress control: the cell coordinates' length is sqrt(V) and their mass the mean disk mass, so
-# that the cell mode's stiffness V (D : C : D) / ell^2 (~ the bulk modulus, ~kn/2) and frequency
-# are those of a particle's contact; FIRE's steps then suit both.
-CELL_MASS_OF_MEAN = 1.0
-# The stress residual counts as zero below this many kn when every target is zero.
-STRESS_FLOOR = 1e-8
-
-
-@dataclass
-class CellControl:
-    """Which cell strains FIRE may change, and the stress each must reach (engine/fire.py).
-
-    ``directions [k, 3]``: upper-triangular displacement gradients ``D_a`` as (xx, yy, xy);
-    ``targets [k]``: the stress along each, ``sigma : D_a = s_a`` (granmod signs, compression
-    negative). The relaxation ends when the forces are balanced and ``max_a |sigma : D_a - s_a|
-    <= stress_tol * max(max_a |s_a|, STRESS_FLOOR kn)``: ``stress_tol`` is relative to the
-    largest target.
-    """
-
-    directions: np.ndarray
-    targets: np.ndarray
-    stress_tol: float = 1e-6
-
-    def __post_init__(self):
-        self.directions = np.ascontiguousarray(self.directions, dtype=float).reshape(-1, 3)
-        self.targets = np.ascontiguousarray(self.targets, dtype=float).reshape(-1)
-        if len(self.targets) != len(self.directions) or not 1 <= len(self.targets) <= 3:
-            raise ValueError("cell control: 1 to 3 directions, one target each")
-        if not (np.all(np.isfinite(self.directions)) and np.all(np.isfinite(self.targets))):
-            raise ValueError("cell control: directions and targets must be finite")
-        if not (math.isfinite(self.stress_tol) and self.stress_tol > 0):
-            raise ValueError(f"cell control: stress_tol must be > 0, got {self.stress_tol}")
-
-    @classmethod
-    def pressure(cls, P: float, stress_tol: float = 1e-6) -> "CellControl":
-        """Hold the pressure ``P = -(s11 + s22)/2`` by an isotropic strain of the cell (the
-        volume is free; gamma and gamma_xy are kept)."""
-        return cls(np.array([[0.5, 0.5, 0.0]]), np.array([-float(P)]), stress_tol)
-
-    @classmethod
-    def stresses(cls, stress: dict, stress_tol: float = 1e-6) -> "CellControl":
-        """Hold the given components ``{"xx": s11, "yy": s22, "xy": s12}`` (granmod signs) by
-        the cell's strain in the same components (the others are kept)."""
-        unit = {"xx": (1.0, 0.0, 0.0), "yy": (0.0, 1.0, 0.0), "xy": (0.0, 0.0, 1.0)}
-        bad = [k for k in stress if k not in unit]
-        if bad or not stress:
-            raise ValueError(f"cell control: components are xx, yy, xy, got {sorted(stress)}")
-        keys = [k for k in unit if k in stress]
-        return cls(np.array([unit[k] for k in keys]), np.array([float(stress[k]) for k in keys]),
-                   stress_tol)
-
-    def absolute_tol(self, law: ContactLaw) -> float:
-        scale = float(np.max(np.abs(self.targets)))
-        return self.stress_tol * (scale if scale > 0 else STRESS_FLOOR * law.kn)
-
-
-_CELL_KERNELS: dict = {}  # law name -> FIRE with the cell compiled with its pair force
-
-
-def _fire_cell_kernel(law: ContactLaw):
-    """``engine.fire._fire_cell_run`` for the law: Hooke's, or its twin with the law's pair
-    force (``engine.specialise``, as ``law.model.kernels`` does for the other integrators)."""
-    name = getattr(law, "name", "hooke")
-    if name not in _CELL_KERNELS:
-        from .engine import forces
-        from .engine.fire import _fire_cell_run
-
-        kernel = _fire_cell_run
-        if name != "hooke":
-            from .engine.specialise import specialise
-
-            kernel = specialise(_fire_cell_run,
-                                {forces._pair_force: getattr(forces, f"_pair_force_{name}")},
-                                f"_{name}")
-        _CELL_KERNELS[name] = kernel
-    return _CELL_KERNELS[name]
-
-
-class Simulation:
+class Simulation(CellMaps, Readout):
     """A packing with its contact law, neighbour list and integrators.
 
     >>> sim = Simulation(state, ContactLaw(kn=1, kt=0.5, mu=1))
@@ -370,19 +259,6 @@ class Simulation:
                 f"{DT_FRACTION:g} sqrt(m_min/kn) and {DT_OF_BOUND:g} of the bound)",
                 cause="time step", step=step)
 
-    def elastic_energy(self, c: Contacts | None = None) -> float:
-        """Elastic energy of the contacts (laws.py: the law's normal and tangential springs)."""
-        c = c if c is not None else self.contacts()
-        law, r = self.law, self.state.radii
-        return law.model.elastic_energy(law, c.overlap, r[c.i], r[c.j], c.ft)
-
-    def total_energy(self) -> float:
-        """Kinetic (translational and rotational) plus elastic energy of the current state."""
-        s = self.state
-        energy = self.elastic_energy()
-        energy += 0.5 * float(np.sum(s.masses[:, None] * s.velocities**2))
-        return energy + 0.5 * float(np.sum(s.inertia * s.angular_velocities**2))
-
     def run_md(self, nsteps: int, dt: float | None = None, background_damping: float = 0.0) -> int:
         """Velocity Verlet for ``nsteps``; returns the number of neighbour-list builds.
 
@@ -538,177 +414,3 @@ class Simulation:
             cell.targets, cell_v, params, sigma)
         self.state.box[0], self.state.box[1], self.state.tilt = box[0], box[1], float(box[2])
         return status
-
-    # -- deformation ----------------------------------------------------------------------
-    @property
-    def strain(self) -> tuple[float, float]:
-        """(eps_v, gamma) of the cell relative to the reference cell (conventions.py)."""
-        return strain_from_box(self.state.box, self.state.box_ref)
-
-    @property
-    def gamma_xy(self) -> float:
-        """The engineering shear strain of the cell (conventions.py)."""
-        s = self.state
-        return gamma_xy_of(s.box, s.tilt, s.box_ref, s.tilt_ref)
-
-    def set_strain(self, eps_v: float, gamma: float, gamma_xy: float | None = None):
-        """Affine map of the cell and positions to the strain (eps_v, gamma, gamma_xy)
-        (conventions.py; ``gamma_xy`` None keeps the cell's); springs take the affine slip."""
-        s = self.state
-        if s.tilted or gamma_xy:
-            box, tilt = cell_from_strain(s.box_ref, s.tilt_ref, eps_v, gamma,
-                                         self.gamma_xy if gamma_xy is None else gamma_xy)
-            self.set_cell(box, tilt)
-            return
-        new_box = box_from_strain(s.box_ref, eps_v, gamma)
-        lam = new_box / s.box
-        self._ensure_list()
-        if self.law.frictional:
-            _affine_slip(s.positions, s.radii, self._cell_array(), self.nlist.row_start,
-                         self.nlist.nbr, self.nlist.shift, self.spring, lam[0] - 1.0,
-                         lam[1] - 1.0, 0.0, 0.0)
-        s.positions *= lam
-        s.box[:] = new_box
-        self.flags[cfg.FLAG_FORCES_CURRENT] = 0
-        self._ensure_list()
-
-    def set_cell(self, box, tilt: float):
-        """Affine map of the positions to the cell ``(box, tilt)`` (by ``M = H_new H^-1``);
-        springs take the affine slip; the cell is set to exactly the numbers given."""
-        s = self.state
-        lx, ly, xy = float(s.box[0]), float(s.box[1]), float(s.tilt)
-        mxx, myy = float(box[0]) / lx, float(box[1]) / ly
-        mxy = (float(tilt) - mxx * xy) / ly
-        self._map(mxx - 1.0, myy - 1.0, mxy)
-        s.box[0], s.box[1], s.tilt = float(box[0]), float(box[1]), float(tilt)
-        self._ensure_list()
-
-    def apply_gradient(self, G):
-        """Affine map ``I + G`` of the cell and positions for a displacement gradient ``G``
-        (``[[gxx, gxy], [gyx, gyy]]``, ``gyx = 0``: conventions.py); springs take the slip."""
-        G = np.asarray(G, dtype=float)
-        if G.shape != (2, 2) or G[1, 0] != 0.0:
-            raise ValueError(f"apply_gradient: G must be [[gxx, gxy], [0, gyy]], got {G.tolist()}")
-        s = self.state
-        lx, ly, xy = float(s.box[0]), float(s.box[1]), float(s.tilt)
-        self._map(G[0, 0], G[1, 1], G[0, 1])
-        s.box[0], s.box[1] = lx + G[0, 0] * lx, ly + G[1, 1] * ly
-        s.tilt = xy + (G[0, 0] * xy + G[0, 1] * ly)
-        self._ensure_list()
-
-    def slip(self, G):
-        """The springs of the touching pairs take the tangential slip ``t . (G l)`` of a
-        displacement gradient ``G`` (any 2x2), with the positions and the cell left as they
-        are: e.g. of a rigid rotation, which the disks do not follow in an affine map."""
-        G = np.asarray(G, dtype=float)
-        self._ensure_list()
-        if self.law.frictional:
-            s = self.state
-            _affine_slip(s.positions, s.radii, self._cell_array(), self.nlist.row_start,
-                         self.nlist.nbr, self.nlist.shift, self.spring, G[0, 0], G[1, 1],
-                         G[0, 1], G[1, 0])
-            self.flags[cfg.FLAG_FORCES_CURRENT] = 0
-
-    def _map(self, gxx: float, gyy: float, gxy: float):
-        """Positions by ``I + G`` and the springs' affine slip (the cell is the caller's)."""
-        s = self.state
-        self._ensure_list()
-        if self.law.frictional:
-            _affine_slip(s.positions, s.radii, self._cell_array(), self.nlist.row_start,
-                         self.nlist.nbr, self.nlist.shift, self.spring, gxx, gyy, gxy, 0.0)
-        x, y = s.positions[:, 0].copy(), s.positions[:, 1].copy()
-        s.positions[:, 0] = x + (gxx * x + gxy * y)
-        s.positions[:, 1] = y + gyy * y
-        self.flags[cfg.FLAG_FORCES_CURRENT] = 0
-
-    def deform(self, d_eps_v: float, d_gamma: float):
-        """A biaxial step ``(d eps_v, d gamma)`` along the lab axes x, y: the map
-        ``diag(exp((d eps_v + d gamma)/2), exp((d eps_v - d gamma)/2))`` of the current cell
-        (for a rectangular one, ``set_strain`` to the strain plus the step)."""
-        eps_v, gamma = self.strain
-        if not self.state.tilted:
-            self.set_strain(eps_v + d_eps_v, gamma + d_gamma)
-            return
-        self.apply_gradient([[math.exp(0.5 * (d_eps_v + d_gamma)) - 1.0, 0.0],
-                             [0.0, math.exp(0.5 * (d_eps_v - d_gamma)) - 1.0]])
-
-    # -- observables ----------------------------------------------------------------------
-    def contacts(self) -> Contacts:
-        s, nl, law = self.state, self.nlist, self.law
-        self._ensure_list()
-        i, j, shift, branch, overlap, ft, index = _contacts(
-            s.positions, s.radii, self._cell_array(), nl.row_start, nl.nbr, nl.shift,
-            self.spring, law.kn, law.kt, law.frictional)
-        if law.model.overlap_dependent:  # the law's static forces (laws.py); ft is kt * spring
-            fn, ft = law.model.static_forces(law, overlap, s.radii[i], s.radii[j], ft)
-        else:
-            fn = law.kn * overlap
-        sliding = np.abs(ft) >= law.mu * fn * (1.0 - 1e-12) if law.frictional else np.zeros(len(i), bool)
-        return Contacts(i, j, shift, branch, overlap, fn, ft, sliding, index)
-
-    def sync_history(self):
-        """Write the touching pairs and their springs back into the state."""
-        c = self.contacts()
-        self.state.contact_pairs = np.stack([c.i, c.j], axis=1)
-        self.state.contact_shifts = c.shift.copy()
-        # the springs themselves: ft / kt would round them for kt not a power of two
-        self.state.tangential_spring = (self.spring[c.index].copy() if self.law.frictional
-                                        else np.zeros(c.count))
-        return c
-
-    def observables(self, contacts: Contacts | None = None) -> dict:
-        """Stress, P, tau, the strain measures (``conventions.strain_of_cell``: eps_v, gamma,
-        gamma_xy, eps_xx, eps_yy, eps_xy, gamma_principal, strain_angle) and the tilt,
-        energies, coordination and residual forces of the current state."""
-        s, law = self.state, self.law
-        c = contacts if contacts is not None else self.contacts()
-        f = c.force_on_i()
-        sigma = np.einsum("ci,cj->ij", f, c.branch) / s.volume
-        P, tau = pressure_shear(sigma)
-        energy = self.elastic_energy(c)
-        ke = 0.5 * float(np.sum(s.masses[:, None] * s.velocities**2))
-        ke += 0.5 * float(np.sum(s.inertia * s.angular_velocities**2))
-        rattler = rattlers(s.n, c, 2 if law.frictional else 3)
-        n_nr = int(np.sum(~rattler))
-        keep = ~(rattler[c.i] | rattler[c.j])
-        strain = strain_of_cell(s.box, s.tilt, s.box_ref, s.tilt_ref)
-        force, torque = self.static_residual(c)
-        return {
-            "sigma": sigma, "P": P, "tau": tau, **strain, "tilt": s.tilt,
-            "phi": s.packing_fraction, "elastic_energy": energy, "kinetic_energy": ke,
-            "contacts": c.count, "z": 2.0 * c.count / s.n,
-            "z_nonrattler": 2.0 * float(np.sum(keep)) / n_nr if n_nr else 0.0,
-            "rattlers": int(np.sum(rattler)),
-            "max_force": float(np.sqrt(np.max(np.sum(force**2, axis=1)))) if s.n else 0.0,
-            "max_torque": float(np.max(np.abs(torque))) if s.n else 0.0,
-            "mean_fn": float(np.mean(c.fn)) if c.count else 0.0,
-        }
-
-    def static_residual(self, c: Contacts | None = None):
-        """Net static contact force [n, 2] and torque [n] on each particle."""
-        s = self.state
-        c = c if c is not None else self.contacts()
-        f = c.force_on_i()
-        force = np.zeros((s.n, 2))
-        np.add.at(force, c.i, f)
-        np.add.at(force, c.j, -f)
-        torque = np.zeros(s.n)
-        np.add.at(torque, c.i, s.radii[c.i] * c.ft)
-        np.add.at(torque, c.j, s.radii[c.j] * c.ft)
-        return force, torque
-
-
-def rattlers(n: int, c: Contacts, min_contacts: int) -> np.ndarray:
-    """Boolean mask of rattlers: particles left with fewer than ``min_contacts`` force-bearing
-    contacts after iteratively removing such particles."""
-    rattler = np.zeros(n, bool)
-    bearing = c.fn > 0
-    ci, cj = c.i[bearing], c.j[bearing]
-    for _ in range(n + 1):
-        keep = ~(rattler[ci] | rattler[cj])
-        counts = np.bincount(ci[keep], minlength=n) + np.bincount(cj[keep], minlength=n)
-        new = (counts < min_contacts) & ~rattler
-        if not new.any():
-            break
-        rattler |= new
-    return rattler
