@@ -31,11 +31,13 @@ from .files import hdf5_written, unreadable
 from .state import ContactLaw, State
 
 FORMAT = "granmod-checkpoint"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 # version 1: no content hash, small arrays without checksums; versions 1 and 2: no cell tilt
-# (/state/tilt, /state/tilt_ref), read as a rectangular box (tilt 0)
-READABLE_VERSIONS = (1, 2, 3)
+# (/state/tilt, /state/tilt_ref), read as a rectangular box (tilt 0); versions 1 to 3: no slot
+# order (/state/order), read as the user's order
+READABLE_VERSIONS = (1, 2, 3, 4)
 CELL_VERSION = 3  # the first version with the tilt
+ORDER_VERSION = 4  # the first version with the slot order
 
 # Every numeric dataset is chunked with a Fletcher-32 checksum (a number scalar as a one-element
 # array marked SCALAR_ATTR), so a damaged chunk is reported rather than read as wrong numbers;
@@ -50,7 +52,12 @@ GZIP_LEVEL = 4
 # (dataset, State field, shape, kind): "n" is bound by /state/positions, "c" by /contacts/pairs.
 # Float arrays must be float64 (checkpoints round-trip bitwise); integer arrays may be any
 # integer type and are read as int64; kind "s" is a float64 number of the State stored as a
-# one-element array, absent from files before CELL_VERSION (read as 0).
+# one-element array, absent from files before CELL_VERSION (read as 0); kind "o" is the slot
+# order, integers absent from files before ORDER_VERSION (read as the user's order).
+# Every array is stored in the user's order (State.in_user_order: disk k is the user's disk k,
+# contact pairs in user ids, sorted by (i, j, shift)); /state/order holds the engine's slot
+# order (State.ids: slot q held user disk order[q]), with which a resumed run takes up the
+# same labels, hence the same sums.
 ARRAYS = (
     ("/state/positions", "positions", ("n", 2), "f"),
     ("/state/velocities", "velocities", ("n", 2), "f"),
@@ -65,6 +72,7 @@ ARRAYS = (
     ("/contacts/tangential_spring", "tangential_spring", ("c",), "f"),
     ("/state/tilt", "tilt", (1,), "s"),
     ("/state/tilt_ref", "tilt_ref", (1,), "s"),
+    ("/state/order", "ids", ("n",), "o"),
 )
 assert {attr for _, attr, _, _ in ARRAYS} == {f.name for f in dataclasses.fields(State)}
 LAW_ATTRS = ("kn", "kt", "mu", "gamma_n", "gamma_t")
@@ -103,13 +111,27 @@ STATE_FIELDS = tuple(f.name for f in dataclasses.fields(State))
 
 
 def snapshot_to_dict(state: State) -> dict:
-    return {name: getattr(state, name) for name in STATE_FIELDS}
+    """The state in the user's order, and its slot order as ``order`` (as /state/order)."""
+    user = state.in_user_order()
+    out = {name: getattr(user, name) for name in STATE_FIELDS if name != "ids"}
+    out["order"] = state.ids.copy()
+    return out
 
 
 def snapshot_from_dict(d: dict) -> State:
-    # snapshots written before CELL_VERSION have no tilt: a rectangular box
-    return State(**{name: np.asarray(d[name] if name in d or name not in ("tilt", "tilt_ref")
-                                     else 0.0) for name in STATE_FIELDS})
+    # snapshots written before CELL_VERSION have no tilt: a rectangular box; before
+    # ORDER_VERSION no order: the user's
+    user = State(**{name: np.asarray(d[name] if name in d or name not in ("tilt", "tilt_ref")
+                                     else 0.0) for name in STATE_FIELDS if name != "ids"})
+    return _in_slot_order(user, d.get("order"))
+
+
+def _in_slot_order(user: State, order) -> State:
+    """A state read in the user's order, put in its stored slot order (None: as it is)."""
+    if order is None:
+        return user
+    checked = State(**{**user.__dict__, "ids": order})  # ValueError unless a permutation
+    return user if checked.user_ordered else user.permuted(checked.ids)
 
 
 def with_snapshots(analysis: dict, snapshots: dict[str, State]) -> dict:
@@ -132,7 +154,7 @@ def _array_problem(name: str, shape: tuple, dtype: np.dtype, spec: tuple, kind: 
     """Why an array does not fit its spec (binding "n"/"c" in ``dims`` on first sight), or None."""
     if kind in "fs" and dtype != np.float64:
         return f"{name} has dtype {dtype}, expected float64"
-    if kind == "i" and dtype.kind not in "iu":
+    if kind in "io" and dtype.kind not in "iu":
         return f"{name} has dtype {dtype}, expected int64"
     expected = []
     for axis, want in enumerate(spec):
@@ -283,7 +305,16 @@ def save_checkpoint(path, state: State, law: ContactLaw, *, stage: str, stage_in
             problem = f"{name} has non-finite values"
         if problem:
             raise ValueError(f"{refuse}: {problem}")
-        arrays[name] = arr.astype(np.int64, copy=False) if kind == "i" else arr
+        arrays[name] = arr.astype(np.int64, copy=False) if kind in "io" else arr
+    ids = arrays["/state/order"]
+    if len(ids) and (ids.min() < 0 or ids.max() >= len(ids)
+                     or np.any(np.bincount(ids, minlength=len(ids)) != 1)):
+        raise ValueError(f"{refuse}: /state/order is not a permutation of the disks")
+    user = state.in_user_order()  # the arrays as checked, in the user's order
+    for name, attr, _, kind in ARRAYS:
+        if kind not in "so":
+            arr = np.asarray(getattr(user, attr))
+            arrays[name] = arr.astype(np.int64, copy=False) if kind in "io" else arr
     problem = _pairs_problem(arrays["/contacts/pairs"], dims["n"])
     if problem:
         raise ValueError(f"{refuse}: {problem}")
@@ -425,10 +456,11 @@ def _read_data(ds: h5py.Dataset):
 def _read(f: h5py.File, path: Path) -> Checkpoint:
     attrs = _root_attrs(f, path)
     cell = attrs.get("format_version", 1) >= CELL_VERSION
+    ordered = attrs.get("format_version", 1) >= ORDER_VERSION
     arrays, dims = {}, {}
     for name, attr, spec, kind in ARRAYS:
-        if kind == "s" and not cell:
-            arrays[attr] = np.zeros(1)
+        if (kind == "s" and not cell) or (kind == "o" and not ordered):
+            arrays[attr] = np.zeros(1) if kind == "s" else None
             continue
         ds = _dataset(f, name, path)
         problem = _array_problem(name, ds.shape, ds.dtype, spec, kind, dims)
@@ -437,13 +469,14 @@ def _read(f: h5py.File, path: Path) -> Checkpoint:
         arr = _read_data(ds)
         if _nonfinite(arr):
             raise CheckpointError(f"{path}: {name} has non-finite values")
-        arrays[attr] = arr.astype(np.int64, copy=False) if kind == "i" else arr
+        arrays[attr] = arr.astype(np.int64, copy=False) if kind in "io" else arr
     problem = _pairs_problem(arrays["contact_pairs"], dims["n"])
     if problem:
         raise CheckpointError(f"{path}: {problem}")
     try:
-        state = State(**{attr: arrays[attr][0] if kind == "s" else arrays[attr]
-                         for _, attr, _, kind in ARRAYS})
+        user = State(**{attr: arrays[attr][0] if kind == "s" else arrays[attr]
+                        for _, attr, _, kind in ARRAYS if kind != "o"})
+        state = _in_slot_order(user, arrays["ids"])
     except ValueError as exc:
         raise CheckpointError(f"{path}: {exc}") from None  # "state: ..." from State
 
@@ -470,7 +503,7 @@ def _read(f: h5py.File, path: Path) -> Checkpoint:
     stored = attrs.get("content_sha256")
     if stored is not None:
         arrays_by_name = {name: arrays[attr] for name, attr, _, kind in ARRAYS
-                          if kind != "s" or cell}
+                          if (kind != "s" or cell) and (kind != "o" or ordered)}
         law_values = {name: float(values[name]) for name in LAW_ATTRS}
         law_values.update({k: (v if k == LAW_NAME_ATTR else float(v)) for k, v in extra.items()})
         digest = content_digest(arrays_by_name, law_values,

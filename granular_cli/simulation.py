@@ -21,6 +21,7 @@ from .engine.forces import _incidence
 from .engine.neighbors import NeighborList, _carry_springs
 from .errors import SimulationError  # noqa: F401 (defined there so the CLI need not import numba)
 from .readout import Readout, rattlers  # noqa: F401 (part of this module's API)
+from .relabel import SpatialOrder, resort_enabled
 from .relaxation import (CELL_MASS_OF_MEAN, STRESS_FLOOR, CellControl,  # noqa: F401
                          FireParams, RelaxResult, _STATUS, _fire_cell_kernel)
 from .timestep import stability_dt, stability_formula  # noqa: F401 (part of this module's API)
@@ -82,7 +83,7 @@ def default_dt(state: State, law: ContactLaw, factor: float | None = None) -> fl
                DT_OF_BOUND * stability_dt(state, law, factor=p))
 
 
-class Simulation(CellMaps, Readout):
+class Simulation(CellMaps, Readout, SpatialOrder):
     """A packing with its contact law, neighbour list and integrators.
 
     >>> sim = Simulation(state, ContactLaw(kn=1, kt=0.5, mu=1))
@@ -91,8 +92,13 @@ class Simulation(CellMaps, Readout):
     """
 
     def __init__(self, state: State, law: ContactLaw, skin: float | None = None,
-                 threads: int = 1, fire: FireParams | None = None):
+                 threads: int = 1, fire: FireParams | None = None, resort: bool | str = False):
         self.state = state
+        # re-sort the disks along space during runs (relabel.py): True, False or "auto" (from
+        # RESORT_MIN_PARTICLES disks on). Off by default: a caller that keeps disk indices
+        # across runs (contact tables, displacement fields) would see them change.
+        self.resort = resort_enabled(resort, state.n)
+        self.resorts = 0
         self.law = law
         self.fire_params = fire or FireParams()
         self.skin = float(skin) if skin is not None else 0.3 * float(np.mean(state.radii))
@@ -267,7 +273,12 @@ class Simulation(CellMaps, Readout):
         ``ENERGY_GROWTH_MAX`` times its start plus ``ENERGY_FLOOR`` (checked every
         ``ENERGY_CHECK_EVERY`` steps and at the end). The state is then left as it was at
         detection; save nothing from it.
+        
+        With ``resort`` the disks may be relabelled along space at the start and after every
+        ``ENERGY_CHECK_EVERY`` steps (relabel.py): ``state.ids`` tells whose slot is whose.
         """
+        if nsteps > 0:
+            self._maybe_resort()
         factor = self.stiffest_factor()
         dt = default_dt(self.state, self.law, factor) if dt is None else float(dt)
         self.check_dt(dt, background_damping, factor)
@@ -316,6 +327,7 @@ class Simulation(CellMaps, Readout):
                         cause="energy" if math.isfinite(energy) else "non-finite", step=done)
             if done >= nsteps:
                 break
+            self._maybe_resort()
             target = min(nsteps, done + ENERGY_CHECK_EVERY)
         return self.nlist.builds - builds0
 
@@ -341,8 +353,10 @@ class Simulation(CellMaps, Readout):
         relaxation of a packing that unjams. Starts from rest (``reset``). Never loops past
         ``max_iter`` iterations. FIRE's steps are in units of ``_fire_unit``; with a law whose
         stiffness grows with the overlap (Hertz-Mindlin) they follow the stiffest contact at
-        every list build.
+        every list build. With ``resort`` the disks may be relabelled along space at the start
+        (relabel.py).
         """
+        self._maybe_resort()
         if ftol_abs is None:
             k = reference_stiffness(self.law, design_factor(self.state, self.law))
             ftol_abs = ftol * 1e-8 * k * float(np.mean(self.state.radii))

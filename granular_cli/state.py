@@ -75,6 +75,23 @@ class ContactLaw:
         return np.array([self.kn, self.kt, self.mu, self.gamma_n, self.gamma_t])
 
 
+# the per-disk arrays of a State, which a relabelling permutes
+PER_DISK = ("positions", "velocities", "angular_velocities", "radii", "masses", "inertia", "ids")
+
+
+def relabel_pairs(slot, pairs, shifts):
+    """Contact pairs ``[c, 2]`` and image shifts ``[c, 2]`` under the relabelling ``disk k ->
+    slot[k]``, each pair as ``i <= j``: a pair seen from its other end has the shift negated
+    (the branch vector reversed) and the same tangential spring (the slip of the contact points
+    and the tangent both change sign)."""
+    pairs = slot[pairs]
+    shifts = shifts.copy()
+    swap = pairs[:, 0] > pairs[:, 1]
+    pairs[swap] = pairs[swap][:, ::-1]
+    shifts[swap] = -shifts[swap]
+    return pairs, shifts
+
+
 @dataclass
 class State:
     """A 2D packing of disks in a periodic cell.
@@ -85,6 +102,11 @@ class State:
     from which strain is measured (conventions.py). The contact history is the list of touching
     pairs ``contact_pairs [c, 2]`` with image ``contact_shifts [c, 2]`` (branch vector
     ``x_j + (sx Lx + sy xy, sy Ly) - x_i``) and their tangential springs ``tangential_spring [c]``.
+
+    ``ids [n]`` is the user's id of the disk in each slot: the arrays are in the engine's order
+    (a ``Simulation`` may relabel the disks along space during a run, relabel.py), the user's
+    order is the one the packing was made or imported in (``in_user_order``). Default: the
+    slots are the user's order (``ids = 0..n-1``).
     """
 
     positions: np.ndarray
@@ -100,6 +122,7 @@ class State:
     tangential_spring: np.ndarray = field(default_factory=lambda: np.zeros(0))
     tilt: float = 0.0
     tilt_ref: float = 0.0
+    ids: np.ndarray | None = None
 
     def __post_init__(self):
         n = len(self.radii)
@@ -126,6 +149,42 @@ class State:
             if value.size != 1 or not np.isfinite(value).all():
                 raise ValueError(f"state: {name} must be one finite number, got {value!r}")
             setattr(self, name, float(value.reshape(())))
+        if self.ids is None:
+            self.ids = np.arange(n, dtype=np.int64)
+        else:
+            ids = np.ascontiguousarray(self.ids, dtype=np.int64).reshape(-1)
+            if len(ids) != n or ids.min() < 0 or ids.max() >= n or np.any(
+                    np.bincount(ids, minlength=n) != 1):
+                raise ValueError("state: ids (the slot order) must be a permutation of 0..n-1")
+            self.ids = ids
+
+    @property
+    def user_ordered(self) -> bool:
+        """True when the slots are the user's order (``ids == 0..n-1``)."""
+        return bool(np.all(self.ids == np.arange(self.n)))
+
+    def permuted(self, order) -> "State":
+        """The same packing with slot ``q`` holding the disk of slot ``order[q]`` (``ids``
+        follow; the contact history is relabelled, each pair as ``i <= j``, and sorted by (i,
+        j, shift) as the engine lists them)."""
+        order = np.asarray(order, dtype=np.int64)
+        slot = np.empty(self.n, np.int64)
+        slot[order] = np.arange(self.n)
+        pairs, shifts = relabel_pairs(slot, self.contact_pairs, self.contact_shifts)
+        keep = np.lexsort((shifts[:, 1], shifts[:, 0], pairs[:, 1], pairs[:, 0]))
+        per_disk = {k: getattr(self, k)[order] for k in PER_DISK}
+        return replace(self, **per_disk, box=self.box.copy(), box_ref=self.box_ref.copy(),
+                       contact_pairs=pairs[keep], contact_shifts=shifts[keep],
+                       tangential_spring=self.tangential_spring[keep])
+
+    def in_user_order(self) -> "State":
+        """The state with its slots in the user's order (``ids = 0..n-1``): what files and
+        exports hold. ``self`` if it is so already."""
+        if self.user_ordered:
+            return self
+        order = np.empty(self.n, np.int64)
+        order[self.ids] = np.arange(self.n)
+        return self.permuted(order)
 
     @property
     def tilted(self) -> bool:

@@ -98,7 +98,7 @@ def test_round_trip_of_a_relaxed_frictional_packing_is_bitwise(tmp_path, relaxed
     assert ck.progress == {"step": 120, "phase": "ramp", "fraction": 0.25}
 
     a = ck.attrs
-    assert a["format"] == "granmod-checkpoint" and a["format_version"] == 3
+    assert a["format"] == "granmod-checkpoint" and a["format_version"] == 4
     assert (a["stage"], a["stage_index"], a["config_hash"]) == ("compress", 3, "cafe")
     assert a["complete"] is False
     assert a["params_json"] == json.dumps(params)
@@ -445,8 +445,8 @@ BAD_FILES = [
     ("no format attribute", _no_format, "not a granmod checkpoint (no format attribute)", True),
     ("other format", _edit(_set_attr("format", "lammps-restart")),
      "not a granmod checkpoint (format is 'lammps-restart')", True),
-    ("wrong format_version", _edit(_set_attr("format_version", 4)),
-     "unsupported format_version 4 (this granmod reads versions 1, 2, 3)", True),
+    ("wrong format_version", _edit(_set_attr("format_version", 5)),
+     "unsupported format_version 5 (this granmod reads versions 1, 2, 3, 4)", True),
     ("missing config_hash", _edit(lambda f: f.attrs.__delitem__("config_hash")),
      "missing root attribute config_hash", True),
     ("missing positions", _edit(lambda f: f.__delitem__("state/positions")),

@@ -40,7 +40,7 @@ def test_checkpoint_round_trip_of_a_tilted_state(tmp_path, sheared):
                                 "masses", "inertia", "box", "box_ref", "contact_pairs",
                                 "contact_shifts", "tangential_spring", "tilt", "tilt_ref")}}})
     ck = load_checkpoint(path)
-    assert ck.attrs["format_version"] == 3
+    assert ck.attrs["format_version"] == 4
     assert ck.state.tilt == sheared.tilt and ck.state.tilt_ref == sheared.tilt_ref
     for name in ("positions", "contact_shifts", "tangential_spring", "box"):
         assert same_bits(getattr(ck.state, name), getattr(sheared, name))
