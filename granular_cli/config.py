@@ -24,6 +24,7 @@ from .files import unreadable
 from .laws import DEFAULT_LAW, HERTZ_MAX_OVERLAP, LAWS, get_law, parameter_owners
 from .models import InputModel, output_folder
 from .radii import RADII_TAGS, FileRadii, Radii, UniformRadii
+from .relabel import RESORT_MIN_PARTICLES
 from .timestep import overdamping_problem
 from .stages import available_stages
 from .state import ContactLaw
@@ -143,8 +144,20 @@ class RunConfig(Strict):
     checkpoint_every_steps: int = Field(20, ge=1, description="in-progress checkpoint every K steps")
     checkpoint_every_seconds: float = Field(60.0, gt=0, description="... or every T seconds")
     threads: int = Field(1, ge=1, description="numba threads")
+    resort: bool | str = Field(
+        "auto", description="re-sort the disks along space during the path stages (compress, "
+        "shear) when they have moved far from the order they were sorted in, for the cache at "
+        f"large N: true, false, or auto (from {RESORT_MIN_PARTICLES} disks on). It changes "
+        "results only in the order of floating-point sums; files keep the user's order")
 
     _output = field_validator("output")(output_folder)
+
+    @field_validator("resort", mode="before")
+    @classmethod
+    def _resort_choice(cls, value):
+        if value is not True and value is not False and value != "auto":
+            raise ValueError(f"expected true, false or \"auto\", got {_given(value)}")
+        return value
 
 
 class ExperimentBase(Strict):
@@ -260,7 +273,7 @@ class Experiment:
     def stage_hashes(self) -> list[str]:
         """Config hash of each stage: its params, the system and contact law, and the upstream
         hash, and ``RESULTS_VERSION``. Run settings (output, threads, checkpoint intervals) do
-        not change results."""
+        not change results; resort changes only the order of floating-point sums."""
         common = json.dumps({"results_version": RESULTS_VERSION,
                              "system": self.model.system.model_dump(),
                              "contact": self.model.contact.model_dump()}, sort_keys=True)

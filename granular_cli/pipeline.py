@@ -59,6 +59,11 @@ class PipelineContext:
         return self.experiment.model.contact.law()
 
     @property
+    def resort(self):
+        """[run] resort: whether the path stages re-sort the disks along space (relabel.py)."""
+        return self.experiment.model.run.resort
+
+    @property
     def system(self):
         return self.experiment.model.system
 

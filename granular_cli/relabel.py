@@ -23,9 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .engine.forces import _incidence
-from .engine.order import _descents, _order_keys, _relabel_list, _sorted_slots
 from .state import PER_DISK, relabel_pairs
+
+# (the kernels are imported where they are called: config.py reads this module's constants
+# without loading numba)
 
 # Re-sort when more than this fraction of the slots are out of key order.
 RESORT_FRACTION = 0.1
@@ -48,6 +49,8 @@ class SpatialOrder:
     work arrays and the neighbour list of the simulation). ``resorts`` counts them."""
 
     def _order_keys(self) -> np.ndarray:
+        from .engine.order import _order_keys
+
         s = self.state
         width = ORDER_CELL_OF_AMAX * float(s.radii.max())
         return _order_keys(s.positions, self._cell_array(),
@@ -55,6 +58,8 @@ class SpatialOrder:
 
     def disorder(self) -> float:
         """The fraction of slots out of key order (module docstring)."""
+        from .engine.order import _descents
+
         return _descents(self._order_keys()) / self.state.n
 
     def _maybe_resort(self) -> bool:
@@ -66,11 +71,16 @@ class SpatialOrder:
 
     def resort_now(self):
         """Relabel the disks in key order now (whatever the criterion says)."""
+        from .engine.order import _sorted_slots
+
         self.relabel(_sorted_slots(self._order_keys()))
 
     def relabel(self, order):
         """Slot ``q`` takes the disk of slot ``order[q]``: every per-disk array, the list and
         its springs, the stored history (module docstring)."""
+        from .engine.forces import _incidence
+        from .engine.order import _relabel_list
+
         s, nl = self.state, self.nlist
         order = np.ascontiguousarray(order, dtype=np.int64)
         for name in PER_DISK:

@@ -52,7 +52,9 @@ class StageContext(Protocol):
     ``resume`` is the loaded in-progress checkpoint (a ``checkpoint.Checkpoint``) when the stage
     resumes after an interruption, else None. ``system`` is the experiment's ``[system]`` model.
     ``source_path`` is the checkpoint whose end state the stage starts from, ``previous_paths``
-    the final checkpoints of every earlier stage, ``output_dir`` the run folder.
+    the final checkpoints of every earlier stage, ``output_dir`` the run folder. ``resort``
+    ([run] resort: True, False or "auto") says whether a stage's simulation may re-sort its
+    disks along space (``Simulation(resort=...)``, relabel.py).
     """
 
     index: int
@@ -60,6 +62,7 @@ class StageContext(Protocol):
     experiment_path: str
     threads: int
     resume: Any
+    resort: Any
     output_dir: Path
     previous_paths: list[Path]
     source_path: Path | None
@@ -97,6 +100,7 @@ class NullContext:
     previous_paths: list[Path] = field(default_factory=list)
     source_path: Path | None = None
     resume: Any = None
+    resort: Any = False
     on_message: Callable[[str], None] | None = None
     messages: list[str] = field(default_factory=list)
 

@@ -55,7 +55,8 @@ def run_to(state, params: PathParams, ctx, end, step: float, coordinate: int, pa
     from granular_cli.simulation import Simulation
     from granular_cli.stages import StageResult
 
-    sim = Simulation(ctx.resume.state if ctx.resume else state, ctx.law, threads=ctx.threads)
+    sim = Simulation(ctx.resume.state if ctx.resume else state, ctx.law, threads=ctx.threads,
+                     resort=getattr(ctx, "resort", False))
     if targets is None:
         start = strain_from_box(state.box, state.box_ref)
         targets = path_targets(start, end(*start), step)
@@ -83,7 +84,9 @@ def write_frames(ctx, params: PathParams, snaps: dict, end, steps: int) -> list[
     from granular_cli.interop import write_xyz
     from granular_cli.interop.lammps import write_contacts_dump, write_lammps_dump
 
-    frames = [(int(key), snaps[key]) for key in sorted(snaps)]
+    # in the user's order: the writers' ids are the slots
+    frames = [(int(key), snaps[key].in_user_order()) for key in sorted(snaps)]
+    end = end.in_user_order()
     if not frames or not np.array_equal(frames[-1][1].positions, end.positions):
         frames.append((steps, end))
     stem = f"{ctx.index}-{ctx.stage_name}"

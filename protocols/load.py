@@ -108,8 +108,10 @@ def read_packing(params: LoadParams):
 def _with_density(state, density: float):
     from granular_cli.state import State
 
-    return State.from_radii(state.positions, state.radii, state.box, density=density,
-                            box_ref=state.box_ref, tilt=state.tilt, tilt_ref=state.tilt_ref)
+    out = State.from_radii(state.positions, state.radii, state.box, density=density,
+                           box_ref=state.box_ref, tilt=state.tilt, tilt_ref=state.tilt_ref)
+    out.ids = state.ids.copy()  # the same disks in the same slots
+    return out
 
 
 def run(state, params: LoadParams, ctx) -> StageResult:

@@ -84,7 +84,8 @@ def run(state, params: ProbeParams, ctx) -> StageResult:
         else:
             keys = keys[params.every - 1::params.every]
         points.extend((int(key), snaps[key]) for key in keys)
-        if params.include_final and (not points or not np.array_equal(points[-1][1].positions, state.positions)):
+        if params.include_final and (not points or not np.array_equal(  # in the user's order
+                points[-1][1].in_user_order().positions, state.in_user_order().positions)):
             points.append((len(prev.series.get("eps_v", [0])) - 1, state))
     else:
         points.append((0, state))

@@ -15,6 +15,8 @@ final step too) is not repeated. ``checkpoint_states`` picks from them:
   the stored states differ in gamma_xy (a simple-shear path) two numbers cannot choose between
   them, and they are refused;
 * ``every=True``: all stored states (a trajectory of the path, the end state last).
+
+The states come in the user's order (``State.in_user_order``), whatever the engine's slots were.
 """
 
 from __future__ import annotations
@@ -48,12 +50,13 @@ def stored_states(ck) -> list[tuple[str, State]]:
     out = []
     for key in sorted(snaps):
         try:
-            out.append((key, snapshot_from_dict(snaps[key])))
+            out.append((key, snapshot_from_dict(snaps[key]).in_user_order()))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"{ck.path}: snapshot {key} is not a stored state ({exc})") from None
-    if out and _same_state(out[-1][1], ck.state):
+    end = ck.state.in_user_order()
+    if out and _same_state(out[-1][1], end):
         out.pop()
-    out.append((END, ck.state))
+    out.append((END, end))
     return out
 
 
@@ -83,7 +86,7 @@ def checkpoint_states(ck, snapshot: str | None = None, at: tuple[float, ...] | N
     if sum(x is not None and x is not False for x in (snapshot, at, every)) > 1:
         raise InputError("choose at most one of a snapshot, a strain (at) and every state")
     if snapshot is None and at is None and not every:
-        return [(END, ck.state)]
+        return [(END, ck.state.in_user_order())]
     states = stored_states(ck)
     if every:
         return states

@@ -113,6 +113,7 @@ def lammps_density(state: State) -> np.ndarray:
 
 def lammps_data_text(state: State, title: str = "") -> str:
     """The state as a LAMMPS data file (atom_style sphere, 2D), ids 1..N in state order."""
+    state = state.in_user_order()  # ids are the user's, whatever the engine's slots
     check_finite_state(state)
     n = state.n
     lx, ly = (float(v) for v in state.box)
@@ -417,6 +418,7 @@ def dump_frame_text(step: int, state: State, law: ContactLaw, network=None) -> s
     """One ``dump custom`` frame of ``state`` (rows in id order, ids 1..N in state order)."""
     from .network import contact_network
 
+    state = state.in_user_order()  # ids are the user's, whatever the engine's slots
     check_finite_state(state)
     net = network if network is not None else contact_network(state, law)
     n = state.n
@@ -439,6 +441,7 @@ def contacts_frame_text(step: int, state: State, law: ContactLaw, network=None) 
     """One ``dump local`` frame of the contacts of ``state`` (see ``CONTACT_COLUMNS``)."""
     from .network import contact_network
 
+    state = state.in_user_order()  # ids are the user's, whatever the engine's slots
     check_finite_state(state)
     net = network if network is not None else contact_network(state, law)
     _, image, xy, k = wrap_cell(state)

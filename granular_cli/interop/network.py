@@ -43,8 +43,11 @@ class Network(Contacts):
 
 
 def contact_network(state: State, law: ContactLaw) -> Network:
-    """The contact network of ``state`` (springs from its contact history) under ``law``."""
+    """The contact network of ``state`` (springs from its contact history) under ``law``, its
+    disks and pairs in the user's order (``State.in_user_order``)."""
     from ..simulation import Simulation, rattlers  # numba: only when contacts are wanted
+
+    state = state.in_user_order()
 
     sim = Simulation(state.copy(), law)
     c = sim.contacts()
