@@ -78,6 +78,7 @@ class SpatialOrder:
     def relabel(self, order):
         """Slot ``q`` takes the disk of slot ``order[q]``: every per-disk array, the list and
         its springs, the stored history (module docstring)."""
+        from .engine import _config as cfg
         from .engine.forces import _incidence
         from .engine.order import _relabel_list
 
@@ -100,4 +101,7 @@ class SpatialOrder:
             nl.x0 = nl.x0[order]
             if self._pair_f is not None:
                 self._inc_start, self._inc_entries = _incidence(nl.row_start, nl.nbr, s.n)
+        # forces again from the relabelled list: the sums in the new order, so that the run
+        # goes on as one resumed from a checkpoint of this state would
+        self.flags[cfg.FLAG_FORCES_CURRENT] = 0
         self.resorts += 1

@@ -179,7 +179,7 @@ class State:
 
     def in_user_order(self) -> "State":
         """The state with its slots in the user's order (``ids = 0..n-1``): what files and
-        exports hold. ``self`` if it is so already."""
+        exports hold. ``self`` (not a copy) if it is so already."""
         if self.user_ordered:
             return self
         order = np.empty(self.n, np.int64)
