@@ -6,7 +6,9 @@ bitwise resume from a checkpoint written after a re-sort."""
 import h5py
 import numpy as np
 import pytest
+from conftest import GENERATE, write_experiment
 
+import faults
 from granular_cli import simulation
 from granular_cli.checkpoint import load_checkpoint, save_checkpoint
 from granular_cli.interop.lammps import read_lammps_data, write_lammps_data
@@ -181,3 +183,39 @@ def test_parallel_kernels_follow_a_relabelling(monkeypatch, frequent_checks):
     assert serial.resorts == threaded.resorts >= 2
     assert np.array_equal(threaded.state.positions, serial.state.positions)
     assert np.array_equal(threaded.spring, serial.spring)
+
+
+# -- the pipeline: [run] resort = true, a run killed after a re-sort resumes bitwise -------------
+
+PATH_STAGES = [dict(GENERATE),
+               {"type": "compress", "eps_v": -0.01, "d_eps": 0.002},
+               {"type": "shear", "gamma": 0.01, "d_gamma": 0.002, "snapshot_every": 2,
+                "frames_every": 2, "frames": ["lammps-dump"]}]
+PATH_RUN = {"checkpoint_every_steps": 1, "resort": True}
+
+
+def _run(exp):
+    result = faults.outcome(faults.invoke("run", exp, "-q"))
+    assert result.code == 0, faults.tagged("[run failed]", result)
+
+
+def test_a_killed_path_run_with_resort_resumes_bitwise(tmp_path):
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    _run(write_experiment(ref / "exp.toml", ref / "out", PATH_STAGES, n=60, run=PATH_RUN))
+    shear = load_checkpoint(ref / "out" / "2-shear.h5")
+    # the jammed packing is far from cell order: the first relaxation re-sorted it
+    assert not shear.state.user_ordered
+    # the file in the user's order: disk k has generate's radius k
+    with h5py.File(ref / "out" / "0-generate.h5") as f0, h5py.File(ref / "out" / "2-shear.h5") as f:
+        assert np.array_equal(f["/state/radii"][()], f0["/state/radii"][()])
+        assert np.array_equal(f0["/state/order"][()], np.arange(60))
+    out = tmp_path / "out"
+    exp = write_experiment(tmp_path / "exp.toml", out, PATH_STAGES, n=60, run=PATH_RUN)
+    faults.run_killed(tmp_path, {"at": "checkpoint", "stage": "shear", "step": 3},
+                      ["run", exp, "-q"])
+    assert not load_checkpoint(out / "2-shear.partial.h5").state.user_ordered
+    _run(exp)
+    faults.assert_same_run(ref / "out", out)
+    assert (out / "2-shear.frames.dump").read_text() == (ref / "out" /
+                                                         "2-shear.frames.dump").read_text()
