@@ -22,6 +22,7 @@ import sys
 import tempfile
 import time
 
+import numpy as np
 
 from ..packing import random_packing, relaxed_packing, spatial_order, tiled_packing
 from ..simulation import PARALLEL_MIN_PARTICLES, Simulation
@@ -54,8 +55,8 @@ def large_packing(n: int, seed: int = 0, tile: int = 2500) -> State:
     return tiled_packing(base, k, velocity=VELOCITY, seed=seed + 2)
 
 
-def _timed_md(state: State, steps: int, threads: int):
-    sim = Simulation(state.copy(), LAW, skin=SKIN, threads=threads)
+def _timed_md(state: State, steps: int, threads: int, resort: bool | str = False):
+    sim = Simulation(state.copy(), LAW, skin=SKIN, threads=threads, resort=resort)
     dt = md_dt(state)
     t0 = time.perf_counter()
     rebuilds = sim.run_md(steps, dt)
@@ -150,18 +151,31 @@ def bench_md(n: int = 3000, steps: int = 20000, threads: int = 1, repeats: int =
     return result
 
 
+def shuffled(state: State, seed: int = 0) -> State:
+    """The packing with its disks in random order (a file written by another program): the
+    user's ids are this order."""
+    out = state.permuted(np.random.default_rng(seed).permutation(state.n))
+    out.ids = np.arange(state.n)
+    return out
+
+
 def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
-                sort: bool = False, reference_n: int | None = 3000, busy: bool = False) -> dict:
+                sort: bool = False, reference_n: int | None = 3000, busy: bool = False,
+                shuffle: bool = False, resort: bool | str = False) -> dict:
     """``granmod bench scale``: wall and CPU time, throughput and peak RSS of a short run at large
     n, and (``reference_n``) of the same number of particle-steps at a small n in the same run,
     so that the cost of size is one ratio. ``busy``: with a busy loop on another core meanwhile
-    (the shared node a sweep runs on)."""
-    _timed_md(prepare_packing(300, seed=seed, relax_iter=50), 5, 1)  # compile before measuring
+    (the shared node a sweep runs on). ``shuffle``: the disks in random order first (as a file
+    may hold them); ``resort``: the Simulation's setting (relabel.py; its time is counted)."""
+    _, _, warm = _timed_md(prepare_packing(300, seed=seed, relax_iter=50), 5, 1)  # compile
+    warm.resort_now()  # ... the re-sort's kernels too, before measuring
     if threads > 1:
         _timed_md(prepare_packing(PARALLEL_MIN_PARTICLES, seed=seed, relax_iter=50), 5, threads)
     rss_base = status_mb("VmRSS")
     t0 = time.perf_counter()
     state = large_packing(n, seed=seed)
+    if shuffle:
+        state = shuffled(state, seed)
     if sort:
         state = spatial_order(state)
     t_prep = time.perf_counter() - t0
@@ -169,10 +183,12 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
     with busy_core(busy):
         if reference_n:
             small = prepare_packing(reference_n, seed=seed)
+            if shuffle:
+                small = shuffled(small, seed)
             small_steps = max(1, round(steps * state.n / small.n))
             with MachineLoad() as load_ref:
                 c0 = time.process_time()
-                sec_ref, _, _ = _timed_md(small, small_steps, threads)
+                sec_ref, _, _ = _timed_md(small, small_steps, threads, resort)
                 cpu_ref = time.process_time() - c0
             reference = {"n": small.n, "steps": small_steps,
                          "ns_per_particle_step": 1e9 * sec_ref / (small.n * small_steps),
@@ -180,7 +196,7 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
                          "background_load": load_ref.fraction}
         with MachineLoad() as load:
             c0 = time.process_time()
-            seconds, rebuilds, sim = _timed_md(state, steps, threads)
+            seconds, rebuilds, sim = _timed_md(state, steps, threads, resort)
             cpu = time.process_time() - c0
     out = {
         "n": state.n, "steps": steps, "threads": threads, "parallel": sim.parallel,
@@ -193,7 +209,8 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
         "peak_rss_mb": status_mb("VmHWM"),
         "rss_before_mb": rss_base,
         "pairs_per_particle": len(sim.nlist.nbr) / state.n,
-        "sorted": sort, "busy_loop": busy,
+        "sorted": sort, "busy_loop": busy, "shuffled": shuffle, "resort": resort,
+        "resorts": sim.resorts,
         "background_load": load.fraction,
         "reference": reference,
     }

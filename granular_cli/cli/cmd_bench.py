@@ -74,21 +74,30 @@ def scale_cmd(
              "none).")] = 3000,
     busy: Annotated[bool, typer.Option("--busy", help="With a busy loop on another core "
                                                       "meanwhile.")] = False,
+    shuffle: Annotated[bool, typer.Option("--shuffle", help="Put the disks in random order "
+                                          "first (as a file may hold them).")] = False,
+    resort: Annotated[str, typer.Option(help="Re-sort the disks along space during the run: "
+                                        "on, off or auto (the [run] resort setting).")] = "off",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ):
     """Wall time, ns per particle-step and peak memory of a short MD run of a large packing,
     against a small one in the same run."""
     if n < 2 or steps < 1 or threads < 1:
         fail("--n must be >= 2, --steps and --threads >= 1")
+    choices = {"on": True, "off": False, "auto": "auto"}
+    if resort not in choices:
+        fail(f"--resort must be on, off or auto, got {resort!r}")
     from ..bench.md import bench_scale
 
     res = bench_scale(n=n, steps=steps, threads=threads, seed=seed, sort=sort,
-                      reference_n=reference_n or None, busy=busy)
+                      reference_n=reference_n or None, busy=busy, shuffle=shuffle,
+                      resort=choices[resort])
     if as_json:
         typer.echo(json.dumps(res))
         return
     _say(f"MD  n = {res['n']}  steps = {steps}  threads = {threads}: {res['seconds']:.2f} s  "
-         f"{res['ns_per_particle_step']:.2f} ns/particle-step  rebuilds {res['rebuilds']}")
+         f"{res['ns_per_particle_step']:.2f} ns/particle-step  rebuilds {res['rebuilds']}  "
+         f"re-sorts {res['resorts']}")
     ref = res.get("reference")
     if ref:
         _say(f"  n = {ref['n']} in the same run: {ref['ns_per_particle_step']:.2f} ns/particle-step;"
