@@ -14,7 +14,8 @@ What: every per-disk array (the state's, with ``State.ids`` following, and the w
 forces, torques, pending slips, the list's build positions) is permuted, and the neighbour
 list with its tangential springs is relabelled in place of a rebuild (each pair from its lower
 new slot, its shift negated when seen from the other end, the spring the same), so the
-physics goes on identically, up to the order of the floating-point sums. The state's stored
+physics goes on identically, up to the order of the floating-point sums; the forces are then
+evaluated again, in the new order (as a run resumed from this state would). The state's stored
 contact history is relabelled too. Checkpoints and exports write the user's order
 (``State.in_user_order``), and checkpoints store the slot order to come back to it.
 """
@@ -84,6 +85,8 @@ class SpatialOrder:
 
         s, nl = self.state, self.nlist
         order = np.ascontiguousarray(order, dtype=np.int64)
+        if order.shape != (s.n,) or np.any(np.bincount(order, minlength=s.n) != 1):
+            raise ValueError("relabel: order must be a permutation of the slots")
         for name in PER_DISK:
             arr = getattr(s, name)
             arr[:] = arr[order]  # in place: arrays handed out stay the state's

@@ -89,6 +89,10 @@ class Simulation(CellMaps, Readout, SpatialOrder):
     >>> sim = Simulation(state, ContactLaw(kn=1, kt=0.5, mu=1))
     >>> result = sim.relax(ftol=1e-6)
     >>> sim.observables()["P"]
+
+    With ``resort`` (True, or "auto" from ``relabel.RESORT_MIN_PARTICLES`` disks on) the disks
+    are re-sorted along space during ``run_md`` and ``relax`` (relabel.py): the state's arrays
+    then hold them in the engine's slots, ``state.ids`` naming the user's disk in each.
     """
 
     def __init__(self, state: State, law: ContactLaw, skin: float | None = None,
