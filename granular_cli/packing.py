@@ -35,9 +35,12 @@ def spatial_order(state: State, cell: float | None = None) -> State:
     """The same packing with the disks relabelled in cell order: rows of cells about one
     interaction range wide (``2 a_max`` plus a skin by default), every other row reversed, as
     LAMMPS sorts its atoms. Partners then have nearby indices, so the pair loop reads memory that
-    is near in cache: at N = 1e6 this is most of the engine's speed."""
+    is near in cache: at N = 1e6 this is most of the engine's speed. The new order is the user's
+    (``ids = 0..n-1``); a run keeps it with ``Simulation(resort=...)`` (relabel.py, same grid)."""
+    from .relabel import ORDER_CELL_OF_AMAX
+
     if cell is None:
-        cell = 2.3 * float(state.radii.max())
+        cell = ORDER_CELL_OF_AMAX * float(state.radii.max())
     c = np.floor((state.positions % state.box) / cell).astype(np.int64)
     key = np.where(c[:, 1] % 2 == 0, c[:, 0], -c[:, 0])
     order = np.lexsort((key, c[:, 1]))
