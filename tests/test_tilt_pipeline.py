@@ -52,15 +52,15 @@ def test_checkpoint_round_trip_of_a_tilted_state(tmp_path, sheared):
 
 def test_a_version_2_checkpoint_reads_as_a_rectangular_box(tmp_path):
     """Files from before the tilt have no /state/tilt: tilt 0, and their content hash (which
-    did not cover a tilt) still checks."""
+    did not cover a tilt, nor a slot order) still checks."""
     state = random_packing(30, 0.8, seed=1)
     path = save_checkpoint(tmp_path / "old.h5", state, LAW, stage="generate", stage_index=0,
                            config_hash="h")
     with h5py.File(path, "r+") as f:
-        del f["state/tilt"], f["state/tilt_ref"]
+        del f["state/tilt"], f["state/tilt_ref"], f["state/order"]
         del f["law"].attrs["name"]
         f.attrs["format_version"] = np.int64(2)
-        arrays = {name: f[name][()] for name, _, _, kind in ARRAYS if kind != "s"}
+        arrays = {name: f[name][()] for name, _, _, kind in ARRAYS if kind not in "so"}
         law = {k: float(f["law"].attrs[k]) for k in LAW_ATTRS}
         identity = {k: _plain(f.attrs[k]) for k in IDENTITY_ATTRS}
         for k, v in identity.items():
@@ -69,6 +69,7 @@ def test_a_version_2_checkpoint_reads_as_a_rectangular_box(tmp_path):
     ck = load_checkpoint(path)
     assert ck.state.tilt == 0.0 and ck.state.tilt_ref == 0.0
     assert same_bits(ck.state.positions, state.positions)
+    assert ck.state.user_ordered  # no /state/order: the slots are the user's order
 
 
 def test_the_contact_law_by_name_round_trips(tmp_path):
