@@ -34,8 +34,10 @@ RESORT_FRACTION = 0.1
 # The grid of the key, in units of the largest radius (packing.spatial_order's, so that a
 # packing made in spatial order counts as sorted).
 ORDER_CELL_OF_AMAX = 2.3
-# resort = "auto" re-sorts from this many disks on: below it the whole packing sits in cache.
-RESORT_MIN_PARTICLES = 50_000
+# resort = "auto" re-sorts from this many disks on. Measured (bench/README.md, `bench scale
+# --shuffle`): disks in random order cost 1.35x at N = 3e4, 2x at 1e5, 4.5x at 1e6, and a
+# re-sort gives back the cost of order as made; at N = 1e4 the gain is within the noise.
+RESORT_MIN_PARTICLES = 20_000
 
 
 def resort_enabled(resort, n: int) -> bool:
