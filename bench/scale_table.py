@@ -1,0 +1,66 @@
+"""The scale-and-threads table: `granmod bench scale` at N = 3e3, 1e4, 1e5, 1e6 x 1 and 2 threads
+x idle and with a busy loop on the other core, medians of repeats, one JSON line per cell.
+
+    python bench/scale_table.py [--granmod .venv/bin/granmod] [--out table.jsonl]
+
+Each cell is `granmod bench scale --n N --steps S --threads T [--busy] --reference-n 3000 --json`
+(S = 2000, 600, 100, 30 steps; 3 repeats, 2 at 1e6); the line carries the median and every
+repeat's ns per particle-step (wall and CPU), the peak RSS, the thread choice of the calibration,
+the ratio to N = 3000 measured in the same run, and the other load on the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import time
+
+SIZES = {3000: (2000, 3), 10000: (600, 3), 100000: (100, 3), 1000000: (30, 2)}  # steps, repeats
+
+
+def cell(granmod: str, n: int, threads: int, busy: bool) -> dict | None:
+    steps, repeats = SIZES[n]
+    cmd = [granmod, "bench", "scale", "--n", str(n), "--steps", str(steps), "--threads",
+           str(threads), "--reference-n", "0" if n == 3000 else "3000", "--json"]
+    rows = []
+    for _ in range(repeats):
+        p = subprocess.run(cmd + (["--busy"] if busy else []), capture_output=True, text=True)
+        if p.returncode == 0:
+            rows.append(json.loads(p.stdout.strip().splitlines()[-1]))
+        else:
+            print(f"failed: {' '.join(cmd)}: {p.stderr.strip().splitlines()[-1:]}", flush=True)
+    if not rows:
+        return None
+    return {"n": n, "threads": threads, "busy": busy, "steps": steps,
+            "median_ns": statistics.median(r["ns_per_particle_step"] for r in rows),
+            "all_ns": [r["ns_per_particle_step"] for r in rows],
+            "cpu_ns": [r["cpu_ns_per_particle_step"] for r in rows],
+            "peak_rss_mb": max(r["peak_rss_mb"] for r in rows),
+            "thread_choice": rows[0]["thread_choice"],
+            "ratio_to_3000": [r["ratio_to_reference"] for r in rows if "ratio_to_reference" in r],
+            "background_load": [r["background_load"] for r in rows],
+            "loadavg": os.getloadavg()[0], "time": time.strftime("%H:%M:%S")}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--granmod", default="granmod")
+    ap.add_argument("--out", default="scale_table.jsonl")
+    args = ap.parse_args()
+    with open(args.out, "a") as out:
+        for n in SIZES:
+            for threads in (1, 2):
+                for busy in (False, True):
+                    rec = cell(args.granmod, n, threads, busy)
+                    if rec is not None:
+                        out.write(json.dumps(rec) + "\n")
+                        out.flush()
+                        print(json.dumps({k: rec[k] for k in ("n", "threads", "busy", "median_ns",
+                                                              "peak_rss_mb")}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
