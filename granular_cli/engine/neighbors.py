@@ -22,6 +22,7 @@ A pair enters the list when ``|l| < a_i + a_j + skin``. The list stays valid whi
 import numpy as np
 
 from ._config import JIT, njit
+from .order import _sorted_slots
 
 
 @njit(**JIT)
@@ -378,16 +379,7 @@ def _cell_order(x, box, cell):
         if cy % 2 == 1:
             cx = ncx - 1 - cx
         key[i] = cy * ncx + cx
-    start = np.zeros(ncx * ncy + 1, np.int64)
-    for i in range(n):
-        start[key[i] + 1] += 1
-    for c in range(ncx * ncy):
-        start[c + 1] += start[c]
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        order[start[key[i]]] = i
-        start[key[i]] += 1
-    return order
+    return _sorted_slots(key)
 
 
 @njit(**JIT)
