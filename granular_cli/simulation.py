@@ -206,20 +206,38 @@ class Simulation(CellMaps, Readout, SpatialOrder):
                 self._inc_start = self._inc_entries = self._pair_f = None
             return
         times = {"serial": [], "parallel": []}
-        for _ in range(CALIBRATION_REPEATS):
-            for label, threads in (("serial", 1), ("parallel", self.threads)):
-                probe = Simulation(self.state.copy(), self.law, skin=self.skin, threads=threads,
-                                   fire=self.fire_params)
-                probe.thread_choice["calibrated"] = True  # no calibration inside the calibration
+        probes = {}
+        for label, threads in (("serial", 1), ("parallel", self.threads)):
+            probe = Simulation(self.state.copy(), self.law, skin=self.skin, threads=threads,
+                               fire=self.fire_params)
+            probe.thread_choice["calibrated"] = True  # no calibration inside the calibration
+            if dt is None:
+                probe.relax(max_iter=1)  # compile or load the kernels
+            else:
+                probe.run_md(1, dt, background_damping)
+            probes[label] = probe
+        # each kernel timed in a block of its own, after an untimed call: right after the other
+        # kernel ran, the parallel one's first steps are slow (measured at N = 1e5: 7 against
+        # 4.4 ms per step), which would hide its gain
+        for label, probe in probes.items():
+            if dt is not None:
+                probe._ensure_list()
+                probe._threads()
+                probe._md_kernel(2, dt, background_damping, *probe._kernel_args())
+            for _ in range(CALIBRATION_REPEATS):
                 if dt is None:
-                    probe.relax(max_iter=1)  # compile or load the kernels
                     t0 = time.perf_counter()
                     probe.relax(ftol=1e-300, ftol_abs=0.0, max_iter=CALIBRATION_STEPS)
+                    times[label].append(time.perf_counter() - t0)
                 else:
-                    probe.run_md(1, dt, background_damping)
+                    # the MD kernel alone: run_md's energy checks are serial and, over a few
+                    # steps, would weigh as much as the steps themselves
+                    probe._ensure_list()
+                    probe._threads()
                     t0 = time.perf_counter()
-                    probe.run_md(CALIBRATION_STEPS, dt, background_damping)
-                times[label].append(time.perf_counter() - t0)
+                    _, k = probe._md_kernel(CALIBRATION_STEPS, dt, background_damping,
+                                            *probe._kernel_args())
+                    times[label].append((time.perf_counter() - t0) * CALIBRATION_STEPS / max(k, 1))
         serial, parallel = (sorted(times[k])[len(times[k]) // 2] for k in ("serial", "parallel"))
         keep = serial > CALIBRATION_GAIN * parallel
         self.thread_choice.update(calibrated=True, serial_s=serial, parallel_s=parallel,
