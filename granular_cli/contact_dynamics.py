@@ -364,13 +364,13 @@ def packing_diagnostics(result: CDResult, params: CDParams, gap_max: float = 0.2
                         law=None) -> dict:
     """The generate stage's numbers for a CD packing: phi_J, z, z without rattlers, rattlers,
     |<cos 2a>|, global and local |psi6| (``structure.bond_order``), the density fluctuations
-    (``structure.density_fluctuations``), Q0 and the stress of the soft ``law`` (default Hooke,
+    (``structure.homogeneity``, keyed ``"4d"``), Q0 and the stress of the soft ``law`` (default Hooke,
     kn = 1) at the reference, which only overlaps within the tolerance can make."""
     from .engine.neighbors import build
     from .moduli.fabric import contact_moments
     from .simulation import Simulation
     from .state import ContactLaw
-    from .structure import bond_order, density_fluctuations
+    from .structure import bond_order, homogeneity
     from .theory import measure_gap_distribution
 
     law = ContactLaw() if law is None else law
@@ -402,7 +402,7 @@ def packing_diagnostics(result: CDResult, params: CDParams, gap_max: float = 0.2
         "rattlers": int(rattler.sum()), "abs_cos2": abs(moments["cos2"]),
         "psi6": order.global_psi6, "psi6_local": order.local_psi6,
         "disordered": int(order.disordered),
-        "density_fluctuations": density_fluctuations(s),
+        "homogeneity": homogeneity(s),
         "max_overlap": max(0.0, -float(gaps.min())) / d if len(gaps) else 0.0,
         "max_contact_gap": float(np.max(np.abs(result.gap[b]))) / d if b.any() else 0.0,
         "coulomb_ratio_max": coulomb,

@@ -100,7 +100,7 @@ def _reference(result, cdp: CDParams, ctx, law) -> StageResult:
     problem = rigidity_problem(state.n, obs, cdp.frictional)
     if problem:
         ctx.message(f"note: counting only contacts above force_tol <f_n>, {problem}")
-    ratios = [v["ratio"] for v in d["density_fluctuations"].values()]
+    ratios = [v["ratio"] for v in d["homogeneity"].values()]
     summary = {
         "phi_J": d["phi_J"], "P": d["soft_P_over_kn"] * ctx.law.kn, "z": d["z"],
         "z_nonrattler": d["z_nonrattler"], "rattlers": d["rattlers"], "abs_cos2": d["abs_cos2"],
@@ -133,7 +133,7 @@ def _reference(result, cdp: CDParams, ctx, law) -> StageResult:
         "branch": result.branch, "gap": result.gap, "fn": result.fn, "ft": result.ft,
         "bearing": result.bearing.astype(np.int8), "rattler": result.rattler.astype(np.int8),
     }
-    analysis = {"jamming": summary, "homogeneity": {f"{k:g}d": v for k, v in d["density_fluctuations"].items()},
+    analysis = {"jamming": summary, "homogeneity": d["homogeneity"],
                 "contact_dynamics": forces, "gap_distribution": d["gap_distribution"]}
     series = {k: np.asarray(v) for k, v in result.series.items()}
     return StageResult(state, series, analysis)

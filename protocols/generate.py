@@ -42,7 +42,7 @@ class ContactDynamicsSettings(InputModel):
     stall_tol: float = Field(1e-5, gt=0, lt=1, description="relative change of phi that counts "
                              "as compaction")
     force_tol: float = Field(1e-3, gt=0, lt=1, description="jammed: net force and torque on every "
-                             "non-rattler below force_tol * <f_n>")
+                             "disk below force_tol * <f_n>; lighter contacts do not count for z")
     stress_tol: float = Field(1e-4, gt=0, lt=1, description="jammed: |P_kk / p - 1| below this")
     velocity_tol: float = Field(1e-4, gt=0, lt=1, description="jammed: every speed below "
                                 "velocity_tol * d / t0")

@@ -74,8 +74,7 @@ def one_packing(n: int, mu: float, seed: int) -> dict:
     d = r.diagnostics
     row = {k: d[k] for k in ROW_KEYS}
     row.update(wall_s=wall, cpu_s=cpu, background_load=load.fraction,
-               density_fluctuation_ratio={f"{k:g}d": v["ratio"]
-                                          for k, v in d["density_fluctuations"].items()})
+               density_fluctuation_ratio={k: v["ratio"] for k, v in d["homogeneity"].items()})
     return row
 
 
