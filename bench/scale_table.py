@@ -1,12 +1,13 @@
-"""The scale-and-threads table: `granmod bench scale` at N = 3e3, 1e4, 1e5, 1e6 x 1 and 2 threads
-x idle and with a busy loop on the other core, medians of repeats, one JSON line per cell.
+"""The scale-and-threads table: `granmod bench scale` at N = 3e3, 1e4, 1e5, 1e6 x (1 thread, 2
+threads as every run chooses its kernels, 2 threads on the parallel kernels forced) x idle and
+with a busy loop on the other core, medians of repeats, one JSON line per cell.
 
     python bench/scale_table.py [--granmod .venv/bin/granmod] [--out table.jsonl]
 
-Each cell is `granmod bench scale --n N --steps S --threads T [--busy] --reference-n 3000 --json`
-(S = 2000, 600, 100, 30 steps; 3 repeats, 2 at 1e6); the line carries the median and every
-repeat's ns per particle-step (wall and CPU), the peak RSS, the thread choice of the calibration,
-the ratio to N = 3000 measured in the same run, and the other load on the machine.
+Each cell is `granmod bench scale --n N --steps S --threads T --kernels K [--busy] --reference-n
+3000 --json` (S = 2000, 600, 100, 100 steps; 3 repeats, 2 at 1e6); the line carries the median
+and every repeat's ns per particle-step (wall and CPU), the peak RSS, the kernels' timings and
+choice (threads.py), the ratio to N = 3000 measured in the same run, and the other load.
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ import statistics
 import subprocess
 import time
 
-SIZES = {3000: (2000, 3), 10000: (600, 3), 100000: (100, 3), 1000000: (30, 2)}  # steps, repeats
+SIZES = {3000: (2000, 3), 10000: (600, 3), 100000: (100, 3), 1000000: (100, 2)}  # steps, repeats
 
 
-def cell(granmod: str, n: int, threads: int, busy: bool) -> dict | None:
+def cell(granmod: str, n: int, threads: int, busy: bool, kernels: str = "auto") -> dict | None:
     steps, repeats = SIZES[n]
     cmd = [granmod, "bench", "scale", "--n", str(n), "--steps", str(steps), "--threads",
-           str(threads), "--reference-n", "0" if n == 3000 else "3000", "--json"]
+           str(threads), "--kernels", kernels, "--reference-n", "0" if n == 3000 else "3000",
+           "--json"]
     rows = []
     for _ in range(repeats):
         p = subprocess.run(cmd + (["--busy"] if busy else []), capture_output=True, text=True)
@@ -34,7 +36,7 @@ def cell(granmod: str, n: int, threads: int, busy: bool) -> dict | None:
             print(f"failed: {' '.join(cmd)}: {p.stderr.strip().splitlines()[-1:]}", flush=True)
     if not rows:
         return None
-    return {"n": n, "threads": threads, "busy": busy, "steps": steps,
+    return {"n": n, "threads": threads, "kernels": kernels, "busy": busy, "steps": steps,
             "median_ns": statistics.median(r["ns_per_particle_step"] for r in rows),
             "all_ns": [r["ns_per_particle_step"] for r in rows],
             "cpu_ns": [r["cpu_ns_per_particle_step"] for r in rows],
@@ -52,14 +54,15 @@ def main():
     args = ap.parse_args()
     with open(args.out, "a") as out:
         for n in SIZES:
-            for threads in (1, 2):
+            for threads, kernels in ((1, "auto"), (2, "auto"), (2, "parallel")):
                 for busy in (False, True):
-                    rec = cell(args.granmod, n, threads, busy)
+                    rec = cell(args.granmod, n, threads, busy, kernels)
                     if rec is not None:
                         out.write(json.dumps(rec) + "\n")
                         out.flush()
-                        print(json.dumps({k: rec[k] for k in ("n", "threads", "busy", "median_ns",
-                                                              "peak_rss_mb")}), flush=True)
+                        print(json.dumps({k: rec[k] for k in ("n", "threads", "kernels", "busy",
+                                                              "median_ns", "peak_rss_mb")}),
+                              flush=True)
 
 
 if __name__ == "__main__":

@@ -26,21 +26,14 @@ from .relaxation import (CELL_MASS_OF_MEAN, STRESS_FLOOR, CellControl,  # noqa: 
                          FireParams, RelaxResult, _STATUS, _fire_cell_kernel)
 from .timestep import stability_dt, stability_formula  # noqa: F401 (part of this module's API)
 from .timestep import design_factor, reference_stiffness
+from . import threads
 from .state import ContactLaw, State
 
 # Below this many particles the parallel kernels cost more than they save.
 PARALLEL_MIN_PARTICLES = 2000
-# An MD run of at least this many steps with threads > 1 first times CALIBRATION_STEPS steps
-# serially and in parallel (CALIBRATION_REPEATS times each, interleaved) and keeps the parallel
-# kernels only if their median is faster by CALIBRATION_GAIN: on a busy machine threads can be
-# slower than one core. Both give bitwise the same trajectory, so the choice changes no result.
-CALIBRATION_MIN_STEPS = 500
-CALIBRATION_STEPS = 20
-CALIBRATION_REPEATS = 3
-CALIBRATION_GAIN = 1.05
-
-
-_CALIBRATIONS: dict = {}  # (kind, n, threads) -> the choice, once per process
+# With threads > 1 and at least that many disks, runs time their own steps on the serial and
+# the parallel kernels and keep the faster (threads.py); both give bitwise the same trajectory.
+KERNEL_MODES = ("auto", "parallel")
 
 
 def usable_threads(requested: int) -> int:
@@ -96,7 +89,8 @@ class Simulation(CellMaps, Readout, SpatialOrder):
     """
 
     def __init__(self, state: State, law: ContactLaw, skin: float | None = None,
-                 threads: int = 1, fire: FireParams | None = None, resort: bool | str = False):
+                 threads: int = 1, fire: FireParams | None = None, resort: bool | str = False,
+                 kernels: str = "auto"):
         self.state = state
         # re-sort the disks along space during runs (relabel.py): True, False or "auto" (from
         # RESORT_MIN_PARTICLES disks on). Off by default: a caller that keeps disk indices
@@ -110,10 +104,13 @@ class Simulation(CellMaps, Readout, SpatialOrder):
             raise ValueError(f"threads must be >= 1, got {threads}")
         self.threads_requested = int(threads)
         self.threads = usable_threads(self.threads_requested)
-        # how the threads were chosen (a short calibration on the first long MD run)
-        self.thread_choice: dict = {"requested": self.threads_requested, "usable": self.threads,
-                                    "chosen": "parallel" if self.parallel else "serial",
-                                    "calibrated": False}
+        if kernels not in KERNEL_MODES:
+            raise ValueError(f"kernels must be one of {KERNEL_MODES}, got {kernels!r}")
+        # "auto": serial or parallel from timing the run's own steps (threads.py); "parallel":
+        # the parallel kernels whenever there are threads and disks enough for them
+        self.kernels = kernels
+        self.thread_choice: dict = {}
+        self._note_threads()
         n = state.n
         self.force = np.zeros((n, 2))
         self.torque = np.zeros(n)
@@ -170,17 +167,23 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         if self.nlist.stale(s.positions, s.box, s.tilt):
             self._rebuild()
 
-    def _kernel_args(self):
-        """The arguments the integrator kernels share (engine/arrays.py documents them)."""
+    def _kernel_args(self, parallel: bool | None = None):
+        """The arguments the integrator kernels share (engine/arrays.py documents them);
+        ``parallel`` False gives the serial kernels' (default: parallel when possible)."""
         s, nl = self.state, self.nlist
+        if parallel is None:
+            parallel = self.parallel
         particles = ParticleArrays(s.positions, s.velocities, s.angular_velocities, self.force,
                                    self.torque, s.masses, s.inertia, s.radii, self.disp,
                                    self.dtheta)
         vlist = VerletArrays(nl.row_start, nl.nbr, nl.shift, self.spring, nl.x0, nl.box0,
                              nl.reach, nl.skin)
+        if parallel and self.parallel:
+            work = (True, self._inc_start, self._inc_entries, self._pair_f)
+        else:
+            work = (False, None, None, None)
         return (particles, vlist, self._cell_array(), self._law_array, self.law.frictional,
-                self.law.damped,
-                self.parallel, self._inc_start, self._inc_entries, self._pair_f, self.flags)
+                self.law.damped) + work + (self.flags,)
 
     def _cell_array(self) -> np.ndarray:
         """The cell ``(Lx, Ly, xy)`` the kernels take (a new array)."""
@@ -195,58 +198,36 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         if self.parallel:
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
 
-    def _calibrate(self, dt: float | None = None, background_damping: float = 0.0):
-        """Time a few MD steps (or, without ``dt``, FIRE iterations) serially and in parallel on
-        copies; keep the faster (see ``CALIBRATION_*``)."""
-        key = ("fire" if dt is None else "md", self.state.n, self.threads)
-        if key in _CALIBRATIONS:  # measured already in this process for this size
-            self.thread_choice.update(_CALIBRATIONS[key])
-            if self.thread_choice["chosen"] == "serial":
-                self.threads = 1
-                self._inc_start = self._inc_entries = self._pair_f = None
-            return
-        times = {"serial": [], "parallel": []}
-        probes = {}
-        for label, threads in (("serial", 1), ("parallel", self.threads)):
-            probe = Simulation(self.state.copy(), self.law, skin=self.skin, threads=threads,
-                               fire=self.fire_params)
-            probe.thread_choice["calibrated"] = True  # no calibration inside the calibration
-            if dt is None:
-                probe.relax(max_iter=1)  # compile or load the kernels
-            else:
-                probe.run_md(1, dt, background_damping)
-            probes[label] = probe
-        # each kernel timed in a block of its own, after an untimed call: right after the other
-        # kernel ran, the parallel one's first steps are slow (measured at N = 1e5: 7 against
-        # 4.4 ms per step), which would hide its gain
-        for label, probe in probes.items():
-            if dt is not None:
-                probe._ensure_list()
-                probe._threads()
-                probe._md_kernel(2, dt, background_damping, *probe._kernel_args())
-            for _ in range(CALIBRATION_REPEATS):
-                if dt is None:
-                    t0 = time.perf_counter()
-                    probe.relax(ftol=1e-300, ftol_abs=0.0, max_iter=CALIBRATION_STEPS)
-                    times[label].append(time.perf_counter() - t0)
-                else:
-                    # the MD kernel alone: run_md's energy checks are serial and, over a few
-                    # steps, would weigh as much as the steps themselves
-                    probe._ensure_list()
-                    probe._threads()
-                    t0 = time.perf_counter()
-                    _, k = probe._md_kernel(CALIBRATION_STEPS, dt, background_damping,
-                                            *probe._kernel_args())
-                    times[label].append((time.perf_counter() - t0) * CALIBRATION_STEPS / max(k, 1))
-        serial, parallel = (sorted(times[k])[len(times[k]) // 2] for k in ("serial", "parallel"))
-        keep = serial > CALIBRATION_GAIN * parallel
-        self.thread_choice.update(calibrated=True, serial_s=serial, parallel_s=parallel,
-                                  chosen="parallel" if keep else "serial")
-        _CALIBRATIONS[key] = {k: self.thread_choice[k]
-                              for k in ("calibrated", "serial_s", "parallel_s", "chosen")}
-        if not keep:  # serial from here: drop the parallel work arrays (no rebuild needed)
-            self.threads = 1
-            self._inc_start = self._inc_entries = self._pair_f = None
+    # -- serial or parallel -----------------------------------------------------------------
+    def _kernel_times(self, kind: str) -> threads.KernelTimes | None:
+        """The timings that choose the kernels of ``kind`` ("md", "fire"); None when there is
+        nothing to choose (one thread, few disks, or ``kernels="parallel"``)."""
+        if not self.parallel or self.kernels == "parallel":
+            return None
+        return threads.kernel_times(kind, self.state.n, self.threads)
+
+    def _plan(self, times: threads.KernelTimes | None, remaining: int) -> tuple[bool, int]:
+        """(parallel?, most steps before the kernel returns to be timed)."""
+        if times is None:
+            return self.parallel, remaining
+        kernel, cap = threads.plan(times, remaining)
+        return kernel == "parallel", max(cap, 1)
+
+    def _note_threads(self, kind: str | None = None, times: threads.KernelTimes | None = None):
+        """``thread_choice``: threads asked for and usable, the mode and, per kernel kind, what
+        the timings chose (shown by the benchmarks' ``--json``)."""
+        tc = self.thread_choice
+        tc.update(requested=self.threads_requested, usable=self.threads, kernels=self.kernels)
+        if not self.parallel:
+            tc["chosen"] = "serial"
+        elif times is None:
+            tc.setdefault("chosen", "parallel")
+            if self.kernels == "parallel":
+                tc["chosen"] = "parallel"
+        else:
+            summary = times.summary()
+            tc[kind] = summary
+            tc["chosen"] = summary["chosen"]
 
     # -- dynamics -------------------------------------------------------------------------
     def stiffest_factor(self) -> float | None:
@@ -304,9 +285,7 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         factor = self.stiffest_factor()
         dt = default_dt(self.state, self.law, factor) if dt is None else float(dt)
         self.check_dt(dt, background_damping, factor)
-        if (self.parallel and not self.thread_choice["calibrated"]
-                and nsteps >= CALIBRATION_MIN_STEPS):
-            self._calibrate(dt, background_damping)
+        times = self._kernel_times("md") if nsteps > 0 else None
         builds0 = self.nlist.builds
         self._ensure_list()
         self._threads()
@@ -320,8 +299,12 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         done = 0
         target = min(nsteps, ENERGY_CHECK_EVERY)
         while True:
-            status, k = self._md_kernel(target - done, dt, background_damping,
-                                        *self._kernel_args())
+            parallel, cap = self._plan(times, target - done)
+            t0 = time.perf_counter()
+            status, k = self._md_kernel(min(cap, target - done), dt, background_damping,
+                                        *self._kernel_args(parallel))
+            if times is not None:
+                times.record("parallel" if parallel else "serial", time.perf_counter() - t0, k)
             done += k
             self.force_evaluations += k
             if status == cfg.STATUS_NONFINITE:
@@ -335,6 +318,8 @@ class Simulation(CellMaps, Readout, SpatialOrder):
                 if self.law.model.overlap_dependent:  # the stiffest contact may have stiffened
                     factor = self.stiffest_factor()
                     self.check_dt(dt, background_damping, factor, step=done)
+                continue
+            if done < target:  # a timed block ended (threads.py)
                 continue
             # a whole number of steps: full-step velocities and current forces and springs
             if done > 0:
@@ -351,6 +336,7 @@ class Simulation(CellMaps, Readout, SpatialOrder):
                 break
             self._maybe_resort()
             target = min(nsteps, done + ENERGY_CHECK_EVERY)
+        self._note_threads("md", times)
         return self.nlist.builds - builds0
 
     def _fire_unit(self, factor: float | None = None) -> float:
@@ -387,8 +373,8 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         if reset:
             self.state.velocities[:] = 0.0
             self.state.angular_velocities[:] = 0.0
-        if self.parallel and not self.thread_choice["calibrated"]:
-            self._calibrate()
+        # FIRE with the cell always runs its pair kernel with per-pair forces: not timed
+        times = self._kernel_times("fire") if cell is None else None
         fire = np.zeros(cfg.FIRE_STATE_SIZE)
         fire[cfg.FIRE_DT], fire[cfg.FIRE_ALPHA] = p.dt_start * unit, p.alpha0
         fire_params = np.zeros(cfg.FIRE_PARAMS_SIZE)
@@ -414,8 +400,17 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         while True:
             it0 = fire[cfg.FIRE_ITERATIONS]
             if cell_state is None:
-                status = self._fire_kernel(max_iter, ftol, ftol_abs, fire, fire_params,
-                                           *self._kernel_args(), out)
+                parallel, cap = self._plan(times, max(max_iter - int(it0), 0))
+                t0 = time.perf_counter()
+                status = self._fire_kernel(min(max_iter, int(it0) + cap), ftol, ftol_abs, fire,
+                                           fire_params, *self._kernel_args(parallel), out)
+                k = int(fire[cfg.FIRE_ITERATIONS] - it0)
+                if times is not None:
+                    times.record("parallel" if parallel else "serial",
+                                 time.perf_counter() - t0, k)
+                if status == cfg.STATUS_MAX_ITER and fire[cfg.FIRE_ITERATIONS] < max_iter:
+                    self.force_evaluations += k
+                    continue  # a timed block ended
             else:
                 status = self._fire_cell(cell, cell_state, max_iter, ftol, ftol_abs, fire,
                                          fire_params, out)
@@ -428,6 +423,7 @@ class Simulation(CellMaps, Readout, SpatialOrder):
                 fire_params[cfg.FP_DT_MAX], fire_params[cfg.FP_DT_MIN] = (p.dt_max * unit,
                                                                           p.dt_min * unit)
                 fire[cfg.FIRE_DT] = min(fire[cfg.FIRE_DT], p.dt_max * unit)
+        self._note_threads("fire", times)
         return RelaxResult(_STATUS[status], int(fire[cfg.FIRE_ITERATIONS]),
                            float(out[cfg.OUT_RESIDUAL]), float(out[cfg.OUT_MEAN_FN]),
                            int(out[cfg.OUT_CONTACTS]), float(out[cfg.OUT_STRESS_RESIDUAL]))

@@ -18,7 +18,7 @@ def pair():
     with_history(state, random_springs(state, LAW, rng))
     state.velocities[:] = rng.normal(0.0, 0.05, (state.n, 2))
     state.angular_velocities[:] = rng.normal(0.0, 0.05, state.n)
-    serial, parallel = Simulation(state.copy(), LAW), Simulation(state.copy(), LAW, threads=2)
+    serial, parallel = Simulation(state.copy(), LAW), Simulation(state.copy(), LAW, threads=2, kernels="parallel")
     assert not serial.parallel and parallel.parallel
     disp, dtheta = rng.normal(0.0, 0.01, (state.n, 2)), rng.normal(0.0, 0.01, state.n)
     for sim in (serial, parallel):
@@ -60,7 +60,7 @@ def test_fire_relaxation_is_bitwise_the_same_on_one_and_two_threads():
     law = ContactLaw(kn=1.0, kt=0.5, mu=1.0)
     base = random_packing(2400, 0.86, seed=3)
     serial = Simulation(base.copy(), law, threads=1)
-    parallel = Simulation(base.copy(), law, threads=2)
+    parallel = Simulation(base.copy(), law, threads=2, kernels="parallel")
     assert not serial.parallel and parallel.parallel
     results = [sim.relax(ftol=1e-5, max_iter=3000) for sim in (serial, parallel)]
     assert results[0] == results[1]

@@ -321,7 +321,7 @@ def twins():
     with_history(state, random_springs(state, law, rng))
     state.velocities[:] = rng.normal(0.0, 0.05, (state.n, 2))
     state.angular_velocities[:] = rng.normal(0.0, 0.05, state.n)
-    serial, parallel = Simulation(state.copy(), law), Simulation(state.copy(), law, threads=2)
+    serial, parallel = Simulation(state.copy(), law), Simulation(state.copy(), law, threads=2, kernels="parallel")
     assert not serial.parallel and parallel.parallel
     return serial, parallel
 

@@ -174,8 +174,7 @@ def test_parallel_kernels_follow_a_relabelling(monkeypatch, frequent_checks):
     monkeypatch.setattr(simulation, "PARALLEL_MIN_PARTICLES", 100)
     start = gas()
     serial = Simulation(start.copy(), LAW, resort=True)
-    threaded = Simulation(start.copy(), LAW, resort=True, threads=2)
-    threaded.thread_choice["calibrated"] = True  # no timing: the parallel kernels, always
+    threaded = Simulation(start.copy(), LAW, resort=True, threads=2, kernels="parallel")
     if not threaded.parallel:
         pytest.skip("one core only")
     for sim in (serial, threaded):

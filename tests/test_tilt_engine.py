@@ -25,7 +25,7 @@ def pair():
     state.tangential_spring = rng.uniform(-1.5, 1.5, c.count) * LAW.mu * c.fn / LAW.kt
     state.velocities[:] = rng.normal(0.0, 0.05, (state.n, 2))
     state.angular_velocities[:] = rng.normal(0.0, 0.05, state.n)
-    serial, parallel = Simulation(state.copy(), LAW), Simulation(state.copy(), LAW, threads=2)
+    serial, parallel = Simulation(state.copy(), LAW), Simulation(state.copy(), LAW, threads=2, kernels="parallel")
     assert not serial.parallel and parallel.parallel
     return serial, parallel
 

@@ -55,26 +55,30 @@ def large_packing(n: int, seed: int = 0, tile: int = 2500) -> State:
     return tiled_packing(base, k, velocity=VELOCITY, seed=seed + 2)
 
 
-def _timed_md(state: State, steps: int, threads: int, resort: bool | str = False):
-    sim = Simulation(state.copy(), LAW, skin=SKIN, threads=threads, resort=resort)
+def _timed_md(state: State, steps: int, threads: int, resort: bool | str = False,
+              kernels: str = "auto"):
+    sim = Simulation(state.copy(), LAW, skin=SKIN, threads=threads, resort=resort,
+                     kernels=kernels)
     dt = md_dt(state)
     t0 = time.perf_counter()
     rebuilds = sim.run_md(steps, dt)
     return time.perf_counter() - t0, rebuilds, sim
 
 
-def md_throughput(state: State, steps: int, threads: int = 1, repeats: int = 3) -> dict:
+def md_throughput(state: State, steps: int, threads: int = 1, repeats: int = 3,
+                  kernels: str = "auto") -> dict:
     """Time ``run_md(steps)`` from the same start ``repeats`` times (after a warm-up run)."""
-    _timed_md(state, min(steps, 20), threads)  # compiles or loads the kernels
+    # compiles or loads the kernels (both, with threads)
+    _timed_md(state, min(steps, 20), threads, kernels="parallel")
     with MachineLoad() as load:
-        runs = [_timed_md(state, steps, threads) for _ in range(repeats)]
+        runs = [_timed_md(state, steps, threads, kernels=kernels) for _ in range(repeats)]
     seconds = [r[0] for r in runs]
     t = statistics.median(seconds)
     n = state.n
     sim = runs[-1][2]
     return {
         "n": n, "steps": steps, "threads": threads, "parallel": sim.parallel,
-        "repeats": repeats,
+        "kernels": kernels, "repeats": repeats,
         "particle_steps_per_s": n * steps / t,
         "ns_per_particle_step": 1e9 * t / (n * steps),
         "seconds": t,
@@ -134,13 +138,15 @@ def compile_time(threads: int = 1, cache_dir: str | None = None) -> dict:
 
 
 def bench_md(n: int = 3000, steps: int = 20000, threads: int = 1, repeats: int = 3,
-             seed: int = 0, compile: bool = True, sort: bool = False) -> dict:
+             seed: int = 0, compile: bool = True, sort: bool = False,
+             kernels: str = "auto") -> dict:
     """``granmod bench md``: throughput of velocity Verlet on the reference system (with the
-    disks relabelled by ``spatial_order`` if ``sort``)."""
+    disks relabelled by ``spatial_order`` if ``sort``; ``kernels`` as Simulation's: "auto"
+    times and chooses, "parallel" measures the parallel kernels themselves)."""
     state = prepare_packing(n, seed=seed)
     if sort:
         state = spatial_order(state)
-    result = md_throughput(state, steps, threads=threads, repeats=repeats)
+    result = md_throughput(state, steps, threads=threads, repeats=repeats, kernels=kernels)
     result["sorted"] = sort
     if compile:
         ct = compile_time(threads)
@@ -161,16 +167,19 @@ def shuffled(state: State, seed: int = 0) -> State:
 
 def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
                 sort: bool = False, reference_n: int | None = 3000, busy: bool = False,
-                shuffle: bool = False, resort: bool | str = False) -> dict:
+                shuffle: bool = False, resort: bool | str = False,
+                kernels: str = "auto") -> dict:
     """``granmod bench scale``: wall and CPU time, throughput and peak RSS of a short run at large
     n, and (``reference_n``) of the same number of particle-steps at a small n in the same run,
     so that the cost of size is one ratio. ``busy``: with a busy loop on another core meanwhile
     (the shared node a sweep runs on). ``shuffle``: the disks in random order first (as a file
-    may hold them); ``resort``: the Simulation's setting (relabel.py; its time is counted)."""
+    may hold them); ``resort``, ``kernels``: the Simulation's settings (relabel.py, threads.py;
+    the re-sorts and the timed blocks are counted)."""
     _, _, warm = _timed_md(prepare_packing(300, seed=seed, relax_iter=50), 5, 1)  # compile
     warm.resort_now()  # ... the re-sort's kernels too, before measuring
     if threads > 1:
-        _timed_md(prepare_packing(PARALLEL_MIN_PARTICLES, seed=seed, relax_iter=50), 5, threads)
+        _timed_md(prepare_packing(PARALLEL_MIN_PARTICLES, seed=seed, relax_iter=50), 5, threads,
+                  kernels="parallel")
     rss_base = status_mb("VmRSS")
     t0 = time.perf_counter()
     state = large_packing(n, seed=seed)
@@ -188,19 +197,20 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
             small_steps = max(1, round(steps * state.n / small.n))
             with MachineLoad() as load_ref:
                 c0 = time.process_time()
-                sec_ref, _, _ = _timed_md(small, small_steps, threads, resort)
+                sec_ref, _, sim_ref = _timed_md(small, small_steps, threads, resort, kernels)
                 cpu_ref = time.process_time() - c0
             reference = {"n": small.n, "steps": small_steps,
                          "ns_per_particle_step": 1e9 * sec_ref / (small.n * small_steps),
                          "cpu_ns_per_particle_step": 1e9 * cpu_ref / (small.n * small_steps),
+                         "thread_choice": sim_ref.thread_choice,
                          "background_load": load_ref.fraction}
         with MachineLoad() as load:
             c0 = time.process_time()
-            seconds, rebuilds, sim = _timed_md(state, steps, threads, resort)
+            seconds, rebuilds, sim = _timed_md(state, steps, threads, resort, kernels)
             cpu = time.process_time() - c0
     out = {
         "n": state.n, "steps": steps, "threads": threads, "parallel": sim.parallel,
-        "thread_choice": sim.thread_choice,
+        "kernels": kernels, "thread_choice": sim.thread_choice,
         "seconds": seconds, "prepare_s": t_prep,
         "ns_per_particle_step": 1e9 * seconds / (state.n * steps),
         "cpu_ns_per_particle_step": 1e9 * cpu / (state.n * steps),

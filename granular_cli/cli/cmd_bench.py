@@ -16,6 +16,22 @@ def _say(text: str):
     typer.echo(text)
 
 
+def _check_kernels(kernels: str):
+    if kernels not in ("auto", "parallel"):
+        fail(f"--kernels must be auto or parallel, got {kernels!r}")
+
+
+def _mode(res: dict) -> str:
+    """Which kernels ran: serial, parallel, or what the timing chose and from what."""
+    if not res["parallel"]:
+        return "serial"
+    md = res["thread_choice"].get("md")
+    if not md or "parallel_s_per_step" not in md or "serial_s_per_step" not in md:
+        return "parallel" if res["thread_choice"].get("chosen") == "parallel" else "serial"
+    return (f"timed: serial {1e3 * md['serial_s_per_step']:.3g} ms/step, parallel "
+            f"{1e3 * md['parallel_s_per_step']:.3g} ms/step -> {md['chosen']}")
+
+
 @bench_app.command("md")
 def md_cmd(
     n: Annotated[int, typer.Option(help="Number of disks.")] = 3000,
@@ -30,19 +46,23 @@ def md_cmd(
     sort: Annotated[bool, typer.Option(
         "--sort/--no-sort", help="Relabel the disks in spatial (cell) order first, as LAMMPS "
         "sorts its atoms; the default keeps random_packing's random order.")] = False,
+    kernels: Annotated[str, typer.Option(
+        help="auto: time the serial and parallel kernels on the run's first steps and keep the "
+             "faster (what every run does); parallel: the parallel kernels throughout.")] = "auto",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ):
     """Particle-steps per second of MD on a dense frictional packing (the LAMMPS reference system)."""
     if n < 2 or steps < 1 or repeats < 1 or threads < 1:
         fail("--n must be >= 2, --steps, --repeats and --threads >= 1")
+    _check_kernels(kernels)
     from ..bench.md import bench_md
 
     res = bench_md(n=n, steps=steps, threads=threads, repeats=repeats, seed=seed,
-                              compile=compile_, sort=sort)
+                   compile=compile_, sort=sort, kernels=kernels)
     if as_json:
         typer.echo(json.dumps(res))
         return
-    mode = "parallel" if res["parallel"] else "serial"
+    mode = _mode(res)
     _say(f"MD  n = {n}  steps = {steps}  threads = {threads} ({mode})  dt = {res['dt']:.6g}  "
          f"pairs/particle = {res['pairs_per_particle']:.3g}  contacts/particle = "
          f"{res['contacts_per_particle']:.3g}" + ("  (disks in spatial order)" if sort else ""))
@@ -78,6 +98,9 @@ def scale_cmd(
                                           "first (as a file may hold them).")] = False,
     resort: Annotated[str, typer.Option(help="Re-sort the disks along space during the run: "
                                         "on, off or auto (the [run] resort setting).")] = "off",
+    kernels: Annotated[str, typer.Option(
+        help="auto: time the serial and parallel kernels on the run's first steps and keep the "
+             "faster (what every run does); parallel: the parallel kernels throughout.")] = "auto",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ):
     """Wall time, ns per particle-step and peak memory of a short MD run of a large packing,
@@ -87,15 +110,17 @@ def scale_cmd(
     choices = {"on": True, "off": False, "auto": "auto"}
     if resort not in choices:
         fail(f"--resort must be on, off or auto, got {resort!r}")
+    _check_kernels(kernels)
     from ..bench.md import bench_scale
 
     res = bench_scale(n=n, steps=steps, threads=threads, seed=seed, sort=sort,
                       reference_n=reference_n or None, busy=busy, shuffle=shuffle,
-                      resort=choices[resort])
+                      resort=choices[resort], kernels=kernels)
     if as_json:
         typer.echo(json.dumps(res))
         return
-    _say(f"MD  n = {res['n']}  steps = {steps}  threads = {threads}: {res['seconds']:.2f} s  "
+    _say(f"MD  n = {res['n']}  steps = {steps}  threads = {threads} ({_mode(res)}): "
+         f"{res['seconds']:.2f} s  "
          f"{res['ns_per_particle_step']:.2f} ns/particle-step  rebuilds {res['rebuilds']}  "
          f"re-sorts {res['resorts']}")
     ref = res.get("reference")

@@ -2,11 +2,15 @@
 
 import os
 
-# OpenMP threads that spin while waiting steal the cores other jobs need, and wait for each other
-# when one is descheduled: on a shared machine that made two threads 10-18x slower than one.
-# Passive waiting (read by the OpenMP runtime when numba first loads it) avoids it; a user's
-# own setting wins.
+# How OpenMP's idle threads wait (read by the runtime when numba first loads it; a user's own
+# setting wins). Spinning without end (GNU OpenMP's default, about 300,000 spins) steals the
+# cores other jobs need: on a shared machine it made two threads 10-18x slower than one.
+# Sleeping at once costs a wake-up of ~19 us per parallel region (two per MD step, more per
+# FIRE iteration), which ate the gain at a few thousand disks. A short spin, 20,000 (~1 ms
+# here), covers the gaps between the regions of a step and then sleeps. On a busy machine the
+# runs fall back to the serial kernels anyway (threads.py).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ.setdefault("GOMP_SPINCOUNT", "20000")
 
 import numba  # noqa: E402
 

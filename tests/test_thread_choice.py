@@ -1,0 +1,143 @@
+"""Serial or parallel kernels, chosen by timing the run's own steps (threads.py).
+
+The rule is checked on given timings (a busy machine is a parallel kernel slower than the
+serial one); the runs check that switching kernels between blocks leaves the trajectory bitwise
+the serial one's and that ``thread_choice`` reports what was timed and chosen.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granular_cli import simulation, threads
+from granular_cli.packing import relaxed_packing
+from granular_cli.simulation import PARALLEL_MIN_PARTICLES, Simulation
+from granular_cli.state import ContactLaw
+from granular_cli.threads import (GAIN, MIN_TRIAL_RUN, RETRY_SECONDS, TRIAL_STEPS_MAX,
+                                  TRIAL_STEPS_MIN, WARM_STEPS, KernelTimes, plan)
+
+LAW = ContactLaw(kn=1.0, kt=0.5, mu=1.0, gamma_n=0.1, gamma_t=0.05)
+
+
+def warm() -> KernelTimes:
+    t = KernelTimes()
+    t.warm.update(("serial", "parallel"))
+    return t
+
+
+def timed(serial: float, parallel: float, at: float = 0.0) -> KernelTimes:
+    t = warm()
+    t.record("serial", serial * 10, 10, now=at)
+    t.record("parallel", parallel * 10, 10, now=at)
+    return t
+
+
+def test_a_kernels_first_block_is_short_and_not_timed():
+    t = KernelTimes()
+    assert plan(t, 10_000, now=0.0) == ("parallel", WARM_STEPS)
+    t.record("parallel", 5.0, WARM_STEPS, now=0.0)  # compiling: not a speed
+    assert "parallel" not in t.per_step and "parallel" in t.warm
+    assert plan(t, 10_000, now=0.0) == ("parallel", TRIAL_STEPS_MAX)
+
+
+def test_a_new_run_times_a_parallel_block_then_a_serial_one():
+    t = warm()
+    kernel, cap = plan(t, 10_000, now=0.0)
+    assert (kernel, cap) == ("parallel", TRIAL_STEPS_MAX)
+    t.record("parallel", 1.0, cap, now=0.0)
+    kernel, cap = plan(t, 10_000 - TRIAL_STEPS_MAX, now=0.1)
+    assert (kernel, cap) == ("serial", TRIAL_STEPS_MAX)
+    # the block is a sixteenth of what is left, within its bounds
+    assert plan(warm(), 320, now=0.0) == ("parallel", 20)
+    assert plan(warm(), MIN_TRIAL_RUN, now=0.0) == ("parallel", TRIAL_STEPS_MIN)
+
+
+def test_the_faster_kernel_runs_the_rest_and_threads_must_gain_five_percent():
+    assert plan(timed(serial=1.0, parallel=0.5), 5000, now=1.0) == ("parallel", 5000)
+    # a busy machine: the parallel kernel slower than one core
+    assert plan(timed(serial=1.0, parallel=1.8), 5000, now=1.0) == ("serial", 5000)
+    # a gain below GAIN is not worth the other core
+    assert plan(timed(serial=1.0, parallel=1.0 / (0.99 * GAIN)), 5000, now=1.0)[0] == "serial"
+    assert plan(timed(serial=1.0, parallel=1.0 / (1.01 * GAIN)), 5000, now=1.0)[0] == "parallel"
+
+
+def test_the_kernel_not_in_use_is_timed_again_once_its_time_is_old():
+    t = timed(serial=1.0, parallel=2.0, at=0.0)
+    t.record("serial", 1.0, 1, now=RETRY_SECONDS)  # the kernel in use stays fresh
+    assert plan(t, 5000, now=RETRY_SECONDS - 1)[0] == "serial"
+    kernel, cap = plan(t, 5000, now=RETRY_SECONDS + 1)
+    assert (kernel, cap) == ("parallel", TRIAL_STEPS_MAX)
+    # the machine became idle: the new block's time replaces the old one ...
+    t.record("parallel", 0.2 * cap, cap, now=RETRY_SECONDS + 2)
+    assert t.per_step["parallel"] == pytest.approx(0.2)
+    assert plan(t, 5000, now=RETRY_SECONDS + 3) == ("parallel", 5000)
+    # ... and later blocks within RETRY_SECONDS are averaged with it
+    t.record("parallel", 0.4, 1, now=RETRY_SECONDS + 4)
+    assert t.per_step["parallel"] == pytest.approx(0.5 * 0.4 + 0.5 * 0.2)
+
+
+def test_short_runs_take_the_known_faster_kernel_or_the_serial_one():
+    assert plan(KernelTimes(), MIN_TRIAL_RUN - 1, now=0.0) == ("serial", MIN_TRIAL_RUN - 1)
+    assert plan(timed(1.0, 0.4), 5, now=100 * RETRY_SECONDS) == ("parallel", 5)
+
+
+@pytest.fixture(scope="module")
+def start():
+    return relaxed_packing(PARALLEL_MIN_PARTICLES, LAW, 0.86, seed=3, max_iter=300,
+                           velocity=0.01)
+
+
+def test_a_run_that_switches_kernels_is_bitwise_the_serial_run(start, monkeypatch):
+    monkeypatch.setattr(threads, "_TIMES", {})
+    serial = Simulation(start.copy(), LAW, threads=1)
+    auto = Simulation(start.copy(), LAW, threads=2)
+    if not auto.parallel:
+        pytest.skip("one core only")
+    steps = 400
+    serial.run_md(steps)
+    auto.run_md(steps)
+    md = auto.thread_choice["md"]
+    assert md["parallel_blocks"] >= 1 and md["serial_blocks"] >= 1
+    assert md["parallel_s_per_step"] > 0 and md["serial_s_per_step"] > 0
+    assert auto.thread_choice["chosen"] == md["chosen"] in ("serial", "parallel")
+    for name in ("positions", "velocities", "angular_velocities"):
+        assert np.array_equal(getattr(auto.state, name), getattr(serial.state, name)), name
+    assert np.array_equal(auto.spring, serial.spring)
+    assert auto.force_evaluations == serial.force_evaluations
+    # FIRE likewise, in blocks of iterations
+    results = [sim.relax(ftol=1e-6, max_iter=400) for sim in (serial, auto)]
+    assert results[0] == results[1]
+    assert np.array_equal(auto.state.positions, serial.state.positions)
+    assert auto.thread_choice["fire"]["parallel_blocks"] >= 1
+
+
+def test_a_slow_parallel_kernel_is_left_after_its_block(start, monkeypatch):
+    """What a busy machine looks like to the run: the parallel block timed slow, the rest
+    serial, and a second run of the same size in the process times nothing new."""
+    monkeypatch.setattr(threads, "_TIMES", {})
+    auto = Simulation(start.copy(), LAW, threads=2)
+    if not auto.parallel:
+        pytest.skip("one core only")
+    record = threads.KernelTimes.record
+
+    def slow_parallel(self, kernel, seconds, steps, now=None):
+        record(self, kernel, seconds * (20.0 if kernel == "parallel" else 1.0), steps, now)
+
+    monkeypatch.setattr(threads.KernelTimes, "record", slow_parallel)
+    auto.run_md(300)
+    md = auto.thread_choice["md"]
+    assert md["chosen"] == "serial" and md["parallel_blocks"] == 1  # after its warm block
+    again = Simulation(start.copy(), LAW, threads=2)
+    again.run_md(300)
+    assert again.thread_choice["md"]["parallel_blocks"] == 1  # the same process-wide times
+
+
+def test_kernels_parallel_never_times_and_a_bad_mode_is_refused(start):
+    sim = Simulation(start.copy(), LAW, threads=2, kernels="parallel")
+    sim.run_md(50)
+    assert "md" not in sim.thread_choice
+    assert sim.thread_choice["chosen"] == ("parallel" if sim.parallel else "serial")
+    with pytest.raises(ValueError, match=r"kernels must be one of \('auto', 'parallel'\)"):
+        Simulation(start.copy(), LAW, kernels="fast")
+    assert simulation.KERNEL_MODES == ("auto", "parallel")
