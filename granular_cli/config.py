@@ -143,7 +143,9 @@ class RunConfig(Strict):
     output: str = Field("runs/experiment", description="output directory (relative to the working directory)")
     checkpoint_every_steps: int = Field(20, ge=1, description="in-progress checkpoint every K steps")
     checkpoint_every_seconds: float = Field(60.0, gt=0, description="... or every T seconds")
-    threads: int = Field(1, ge=1, description="numba threads")
+    threads: int = Field(1, ge=1, description="numba threads (at most the cores this process may "
+                         "run on); from 2000 disks on, each run times its first steps on the "
+                         "serial and the parallel kernels and keeps the faster")
     resort: bool | str = Field(
         "auto", description="re-sort the disks along space during the path stages (compress, "
         "shear) when they have moved far from the order they were sorted in, for the cache at "

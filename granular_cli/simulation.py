@@ -206,12 +206,18 @@ class Simulation(CellMaps, Readout, SpatialOrder):
             return None
         return threads.kernel_times(kind, self.state.n, self.threads)
 
-    def _plan(self, times: threads.KernelTimes | None, remaining: int) -> tuple[bool, int]:
-        """(parallel?, most steps before the kernel returns to be timed)."""
+    def _plan(self, times: threads.KernelTimes | None, remaining: int) -> tuple[bool, int, bool]:
+        """(parallel?, most steps before the kernel returns, timed?)."""
         if times is None:
-            return self.parallel, remaining
-        kernel, cap = threads.plan(times, remaining)
-        return kernel == "parallel", max(cap, 1)
+            return self.parallel, remaining, False
+        kernel, cap, timed = threads.plan(times, remaining)
+        return kernel == "parallel", max(cap, 1), timed
+
+    @staticmethod
+    def _record(times: threads.KernelTimes | None, parallel: bool, seconds: float, steps: int,
+                timed: bool):
+        if times is not None:
+            times.record("parallel" if parallel else "serial", seconds, steps, timed=timed)
 
     def _note_threads(self, kind: str | None = None, times: threads.KernelTimes | None = None):
         """``thread_choice``: threads asked for and usable, the mode and, per kernel kind, what
@@ -299,12 +305,11 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         done = 0
         target = min(nsteps, ENERGY_CHECK_EVERY)
         while True:
-            parallel, cap = self._plan(times, target - done)
+            parallel, cap, timed = self._plan(times, target - done)
             t0 = time.perf_counter()
             status, k = self._md_kernel(min(cap, target - done), dt, background_damping,
                                         *self._kernel_args(parallel))
-            if times is not None:
-                times.record("parallel" if parallel else "serial", time.perf_counter() - t0, k)
+            self._record(times, parallel, time.perf_counter() - t0, k, timed)
             done += k
             self.force_evaluations += k
             if status == cfg.STATUS_NONFINITE:
@@ -400,14 +405,12 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         while True:
             it0 = fire[cfg.FIRE_ITERATIONS]
             if cell_state is None:
-                parallel, cap = self._plan(times, max(max_iter - int(it0), 0))
+                parallel, cap, timed = self._plan(times, max(max_iter - int(it0), 0))
                 t0 = time.perf_counter()
                 status = self._fire_kernel(min(max_iter, int(it0) + cap), ftol, ftol_abs, fire,
                                            fire_params, *self._kernel_args(parallel), out)
                 k = int(fire[cfg.FIRE_ITERATIONS] - it0)
-                if times is not None:
-                    times.record("parallel" if parallel else "serial",
-                                 time.perf_counter() - t0, k)
+                self._record(times, parallel, time.perf_counter() - t0, k, timed)
                 if status == cfg.STATUS_MAX_ITER and fire[cfg.FIRE_ITERATIONS] < max_iter:
                     self.force_evaluations += k
                     continue  # a timed block ended

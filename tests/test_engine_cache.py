@@ -16,6 +16,7 @@ from pathlib import Path
 from numba.core.caching import _CacheLocator
 
 import granular_cli.engine.integrate as integrate
+from granular_cli.engine._config import KERNEL_CACHE, kernel_cache_dir
 
 SCRIPT = """
 import numpy as np
@@ -38,11 +39,11 @@ def _run(env):
 
 def test_kernels_compiled_against_cached_callees_run_from_the_cache(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    engine_dir = Path(integrate.__file__).parent
-    private = tmp_path / _CacheLocator.get_suitable_cache_subpath(integrate.__file__)
+    subpath = _CacheLocator.get_suitable_cache_subpath(integrate.__file__)
+    private = kernel_cache_dir(tmp_path) / subpath
     private.mkdir(parents=True)
-    # seed with the checkout's compiled callees (saves a cold compile), never the outer kernels
-    for f in (engine_dir / "__pycache__").glob("*.nb[ic]"):
+    # seed with this process's compiled callees (saves a cold compile), never the outer kernels
+    for f in (Path(KERNEL_CACHE) / subpath).glob("*.nb[ic]"):
         if not f.name.startswith(OUTER):
             shutil.copy2(f, private / f.name)
     if not list(private.glob("fire._eval-*.nbi")):
@@ -59,3 +60,36 @@ def test_kernels_compiled_against_cached_callees_run_from_the_cache(tmp_path):
     third = _run(env)
     assert third.returncode == 0, f"return code {third.returncode}: {third.stderr[-2000:]}"
     assert third.stdout.split() == ["ok", "True"]
+
+
+CHANGED = """
+import sys
+from pathlib import Path
+from granular_cli.engine import _config
+print(_config.KERNEL_CACHE)
+"""
+
+
+def test_a_change_to_any_engine_source_starts_a_new_kernel_cache(tmp_path):
+    """numba would load a cached kernel whose own file is unchanged even when a kernel it calls
+    (in another file) changed: the cache directory carries a hash of every engine source."""
+    import granular_cli.engine as engine
+
+    copy = tmp_path / "pkg" / "granular_cli"
+    shutil.copytree(Path(engine.__file__).parent.parent, copy,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"),
+               PYTHONPATH=str(copy.parent))
+
+    def cache_dir():
+        p = subprocess.run([sys.executable, "-c", CHANGED], env=env, capture_output=True,
+                           text=True, timeout=300, cwd=tmp_path)
+        assert p.returncode == 0, p.stderr
+        return p.stdout.strip()
+
+    first = cache_dir()
+    assert Path(first).parent == tmp_path / "cache" and Path(first).is_dir()
+    assert cache_dir() == first  # the same sources: the same cache
+    forces = copy / "engine" / "forces.py"
+    forces.write_text(forces.read_text() + "\n# a change in a callee's file\n")
+    assert cache_dir() != first

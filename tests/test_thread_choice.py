@@ -14,8 +14,9 @@ from granular_cli import simulation, threads
 from granular_cli.packing import relaxed_packing
 from granular_cli.simulation import PARALLEL_MIN_PARTICLES, Simulation
 from granular_cli.state import ContactLaw
-from granular_cli.threads import (GAIN, MIN_TRIAL_RUN, RETRY_SECONDS, TRIAL_STEPS_MAX,
-                                  TRIAL_STEPS_MIN, WARM_STEPS, KernelTimes, plan)
+from granular_cli.threads import (GAIN, MIN_TRIAL_RUN, PARALLEL_PROBE_STEPS, PRIME_STEPS,
+                                  RETRY_SECONDS, SERIAL_BLOCK_MAX, SERIAL_BLOCK_MIN,
+                                  KernelTimes, plan)
 
 LAW = ContactLaw(kn=1.0, kt=0.5, mu=1.0, gamma_n=0.1, gamma_t=0.05)
 
@@ -33,53 +34,63 @@ def timed(serial: float, parallel: float, at: float = 0.0) -> KernelTimes:
     return t
 
 
-def test_a_kernels_first_block_is_short_and_not_timed():
+def test_a_trial_is_a_serial_block_then_a_primed_parallel_probe():
     t = KernelTimes()
-    assert plan(t, 10_000, now=0.0) == ("parallel", WARM_STEPS)
-    t.record("parallel", 5.0, WARM_STEPS, now=0.0)  # compiling: not a speed
-    assert "parallel" not in t.per_step and "parallel" in t.warm
-    assert plan(t, 10_000, now=0.0) == ("parallel", TRIAL_STEPS_MAX)
-
-
-def test_a_new_run_times_a_parallel_block_then_a_serial_one():
-    t = warm()
-    kernel, cap = plan(t, 10_000, now=0.0)
-    assert (kernel, cap) == ("parallel", TRIAL_STEPS_MAX)
-    t.record("parallel", 1.0, cap, now=0.0)
-    kernel, cap = plan(t, 10_000 - TRIAL_STEPS_MAX, now=0.1)
-    assert (kernel, cap) == ("serial", TRIAL_STEPS_MAX)
-    # the block is a sixteenth of what is left, within its bounds
-    assert plan(warm(), 320, now=0.0) == ("parallel", 20)
-    assert plan(warm(), MIN_TRIAL_RUN, now=0.0) == ("parallel", TRIAL_STEPS_MIN)
+    assert plan(t, 10_000, now=0.0) == ("serial", 1, False)  # loads the serial kernel
+    t.record("serial", 5.0, 1, now=0.0, timed=False)
+    assert "serial" not in t.per_step and "serial" in t.warm
+    # a 64th of the run, within its bounds
+    assert plan(t, 10_000, now=0.0) == ("serial", SERIAL_BLOCK_MAX, True)
+    assert plan(t, 640, now=0.0) == ("serial", 10, True)
+    assert plan(t, MIN_TRIAL_RUN, now=0.0) == ("serial", SERIAL_BLOCK_MIN, True)
+    t.record("serial", 1.0, 10, now=0.0)
+    # one untimed parallel step wakes the threads (and loads the kernels) ...
+    assert plan(t, 10_000, now=0.1) == ("parallel", PRIME_STEPS, False)
+    t.record("parallel", 9.0, PRIME_STEPS, now=0.1, timed=False)
+    assert t.primed and "parallel" not in t.per_step
+    # ... then a few timed ones
+    assert plan(t, 10_000, now=0.1) == ("parallel", PARALLEL_PROBE_STEPS, True)
+    t.record("parallel", 0.05 * PARALLEL_PROBE_STEPS, PARALLEL_PROBE_STEPS, now=0.2)
+    assert not t.primed and t.per_step["parallel"] == pytest.approx(0.05)
+    assert plan(t, 10_000, now=0.3) == ("parallel", 10_000, True)
 
 
 def test_the_faster_kernel_runs_the_rest_and_threads_must_gain_five_percent():
-    assert plan(timed(serial=1.0, parallel=0.5), 5000, now=1.0) == ("parallel", 5000)
+    assert plan(timed(serial=1.0, parallel=0.5), 5000, now=1.0) == ("parallel", 5000, True)
     # a busy machine: the parallel kernel slower than one core
-    assert plan(timed(serial=1.0, parallel=1.8), 5000, now=1.0) == ("serial", 5000)
+    assert plan(timed(serial=1.0, parallel=1.8), 5000, now=1.0) == ("serial", 5000, True)
     # a gain below GAIN is not worth the other core
     assert plan(timed(serial=1.0, parallel=1.0 / (0.99 * GAIN)), 5000, now=1.0)[0] == "serial"
     assert plan(timed(serial=1.0, parallel=1.0 / (1.01 * GAIN)), 5000, now=1.0)[0] == "parallel"
+
+
+def test_a_trial_on_a_busy_machine_costs_at_most_a_tenth_of_the_shortest_run_tried():
+    """Measured on this machine with a busy loop on the other core: the parallel kernels 3-6x
+    slower than the serial one. The steps of a trial beyond the serial ones it replaces."""
+    slowdown = 6.0
+    lost = (PRIME_STEPS + PARALLEL_PROBE_STEPS) * (slowdown - 1.0)
+    assert lost <= 0.1 * MIN_TRIAL_RUN
 
 
 def test_the_kernel_not_in_use_is_timed_again_once_its_time_is_old():
     t = timed(serial=1.0, parallel=2.0, at=0.0)
     t.record("serial", 1.0, 1, now=RETRY_SECONDS)  # the kernel in use stays fresh
     assert plan(t, 5000, now=RETRY_SECONDS - 1)[0] == "serial"
-    kernel, cap = plan(t, 5000, now=RETRY_SECONDS + 1)
-    assert (kernel, cap) == ("parallel", TRIAL_STEPS_MAX)
-    # the machine became idle: the new block's time replaces the old one ...
-    t.record("parallel", 0.2 * cap, cap, now=RETRY_SECONDS + 2)
+    assert plan(t, 5000, now=RETRY_SECONDS + 1) == ("parallel", PRIME_STEPS, False)
+    t.record("parallel", 1.0, PRIME_STEPS, now=RETRY_SECONDS + 1, timed=False)
+    assert plan(t, 5000, now=RETRY_SECONDS + 1) == ("parallel", PARALLEL_PROBE_STEPS, True)
+    # the machine became idle: the new time replaces the old one ...
+    t.record("parallel", 0.2 * PARALLEL_PROBE_STEPS, PARALLEL_PROBE_STEPS, now=RETRY_SECONDS + 2)
     assert t.per_step["parallel"] == pytest.approx(0.2)
-    assert plan(t, 5000, now=RETRY_SECONDS + 3) == ("parallel", 5000)
-    # ... and later blocks within RETRY_SECONDS are averaged with it
+    assert plan(t, 5000, now=RETRY_SECONDS + 3) == ("parallel", 5000, True)
+    # ... and later calls within RETRY_SECONDS are averaged with it
     t.record("parallel", 0.4, 1, now=RETRY_SECONDS + 4)
     assert t.per_step["parallel"] == pytest.approx(0.5 * 0.4 + 0.5 * 0.2)
 
 
 def test_short_runs_take_the_known_faster_kernel_or_the_serial_one():
-    assert plan(KernelTimes(), MIN_TRIAL_RUN - 1, now=0.0) == ("serial", MIN_TRIAL_RUN - 1)
-    assert plan(timed(1.0, 0.4), 5, now=100 * RETRY_SECONDS) == ("parallel", 5)
+    assert plan(KernelTimes(), MIN_TRIAL_RUN - 1, now=0.0) == ("serial", MIN_TRIAL_RUN - 1, True)
+    assert plan(timed(1.0, 0.4), 5, now=100 * RETRY_SECONDS) == ("parallel", 5, True)
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +105,7 @@ def test_a_run_that_switches_kernels_is_bitwise_the_serial_run(start, monkeypatc
     auto = Simulation(start.copy(), LAW, threads=2)
     if not auto.parallel:
         pytest.skip("one core only")
-    steps = 400
+    steps = MIN_TRIAL_RUN + 100
     serial.run_md(steps)
     auto.run_md(steps)
     md = auto.thread_choice["md"]
@@ -106,7 +117,7 @@ def test_a_run_that_switches_kernels_is_bitwise_the_serial_run(start, monkeypatc
     assert np.array_equal(auto.spring, serial.spring)
     assert auto.force_evaluations == serial.force_evaluations
     # FIRE likewise, in blocks of iterations
-    results = [sim.relax(ftol=1e-6, max_iter=400) for sim in (serial, auto)]
+    results = [sim.relax(ftol=1e-6, max_iter=2000) for sim in (serial, auto)]
     assert results[0] == results[1]
     assert np.array_equal(auto.state.positions, serial.state.positions)
     assert auto.thread_choice["fire"]["parallel_blocks"] >= 1
@@ -121,15 +132,16 @@ def test_a_slow_parallel_kernel_is_left_after_its_block(start, monkeypatch):
         pytest.skip("one core only")
     record = threads.KernelTimes.record
 
-    def slow_parallel(self, kernel, seconds, steps, now=None):
-        record(self, kernel, seconds * (20.0 if kernel == "parallel" else 1.0), steps, now)
+    def slow_parallel(self, kernel, seconds, steps, now=None, timed=True):
+        record(self, kernel, seconds * (20.0 if kernel == "parallel" else 1.0), steps, now,
+               timed)
 
     monkeypatch.setattr(threads.KernelTimes, "record", slow_parallel)
-    auto.run_md(300)
+    auto.run_md(MIN_TRIAL_RUN + 50)
     md = auto.thread_choice["md"]
-    assert md["chosen"] == "serial" and md["parallel_blocks"] == 1  # after its warm block
+    assert md["chosen"] == "serial" and md["parallel_blocks"] == 1  # its probe only
     again = Simulation(start.copy(), LAW, threads=2)
-    again.run_md(300)
+    again.run_md(MIN_TRIAL_RUN + 50)
     assert again.thread_choice["md"]["parallel_blocks"] == 1  # the same process-wide times
 
 

@@ -12,7 +12,45 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("GOMP_SPINCOUNT", "20000")
 
+import hashlib  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
 import numba  # noqa: E402
+
+
+def kernel_cache_dir(base: str | os.PathLike) -> Path:
+    """Where the compiled kernels of this engine's sources go under ``base``: a directory named
+    after a hash of every source file of the engine. numba checks only the time stamp of the
+    file that defines a kernel, so a kernel cached before a change to one it calls (another
+    file) would load the old code; with the hash in the path, any change to the engine starts
+    an empty cache."""
+    h = hashlib.sha256()
+    for f in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return Path(base) / f"kernels-{h.hexdigest()[:16]}-py{sys.version_info[0]}{sys.version_info[1]}"
+
+
+def _use_kernel_cache() -> str | None:
+    """The user's ``NUMBA_CACHE_DIR`` if set, else the engine's ``__pycache__``, else the user's
+    cache directory: the first where the hashed directory can be made (None: numba's own)."""
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    bases = [user] if user else [Path(__file__).parent / "__pycache__",
+                                 Path.home() / ".cache" / "granmod"]
+    for base in bases:
+        path = kernel_cache_dir(base)
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(path, os.W_OK):
+            numba.config.CACHE_DIR = str(path)
+            return str(path)
+    return None
+
+
+KERNEL_CACHE = _use_kernel_cache()
 
 # cache=True: compiled kernels are stored next to the sources, so later processes skip compilation.
 # fastmath stays off: reproducible IEEE arithmetic matters more to us than a few percent.
