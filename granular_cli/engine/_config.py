@@ -13,6 +13,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("GOMP_SPINCOUNT", "20000")
 
 import hashlib  # noqa: E402
+import shutil  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -36,8 +37,8 @@ def _use_kernel_cache() -> str | None:
     """The user's ``NUMBA_CACHE_DIR`` if set, else the engine's ``__pycache__``, else the user's
     cache directory: the first where the hashed directory can be made (None: numba's own)."""
     user = os.environ.get("NUMBA_CACHE_DIR")
-    bases = [user] if user else [Path(__file__).parent / "__pycache__",
-                                 Path.home() / ".cache" / "granmod"]
+    in_tree = Path(__file__).parent / "__pycache__"
+    bases = [Path(user)] if user else [in_tree, Path.home() / ".cache" / "granmod"]
     for base in bases:
         path = kernel_cache_dir(base)
         try:
@@ -46,6 +47,10 @@ def _use_kernel_cache() -> str | None:
             continue
         if os.access(path, os.W_OK):
             numba.config.CACHE_DIR = str(path)
+            if base == in_tree:  # this checkout's own: the kernels of other sources are stale
+                for old in base.glob("kernels-*"):
+                    if old != path:
+                        shutil.rmtree(old, ignore_errors=True)
             return str(path)
     return None
 

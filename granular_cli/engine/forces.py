@@ -4,8 +4,8 @@
 over the list and do all array access themselves. (A helper that takes arrays costs numba a
 reference-count increment and decrement per array and call: in a pair loop, most of the time.)
 ``_forces_serial`` scatters into the particles in pair order; ``_pair_forces_parallel``
-evaluates pairs in parallel into per-pair buffers (and each row's own sums) and ``_gather`` adds
-them per particle in the same pair order, so serial and parallel give bitwise the same sums. ``box`` is the cell ``(Lx,
+evaluates pairs in parallel into per-pair buffers and ``_gather`` sums them per particle in the
+same pair order, so serial and parallel give bitwise the same sums. ``box`` is the cell ``(Lx,
 Ly, xy)``: entry ``p`` has the branch vector ``x_j + (sx Lx + sy xy, sy Ly) - x_i``.
 
 Tangential springs advance by the slip of the contact points since the previous evaluation,
@@ -101,9 +101,8 @@ def _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
 
     ``meff [m]`` holds the reduced masses of the list entries (``_pair_meff``; read only when
     ``damped``). Returns (number of touching pairs, sum of |f_n|); the sum is taken row by row,
-    then over rows, in the same order as the parallel kernel. Particle ``i``'s own row is summed
-    from zero in registers and added once to what the earlier rows scattered into it; later rows
-    add theirs after. The parallel gather makes the same additions in the same order.
+    then over rows, in the same order as the parallel kernel. Particle ``i``'s own sums are kept
+    in registers along its row: the same additions, in the same order, as scattering each pair.
     """
     n = x.shape[0]
     lx, ly, xy = box[0], box[1], box[2]
@@ -123,7 +122,7 @@ def _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
         if frictional:
             dxi, dyi = c * du[i, 0], c * du[i, 1]
             rthi = ai * (c * dth[i])
-        fxi = fyi = ti = 0.0
+        fxi, fyi, ti = force[i, 0], force[i, 1], torque[i]
         row_fn = 0.0
         for p in range(np.uint64(row_start[i]), np.uint64(row_start[i + 1])):
             j = nbr[p]
@@ -169,54 +168,54 @@ def _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
                 force[j, 1] -= fy
                 if frictional:
                     torque[j] += aj * ft
-        force[i, 0] += fxi
-        force[i, 1] += fyi
-        torque[i] += ti
+        force[i, 0] = fxi
+        force[i, 1] = fyi
+        torque[i] = ti
         fn_sum += row_fn
     return ncontact, fn_sum
 
 
-# The marker of a particle's own row in its incidence list.
-OWN_ROW = -1
-
-
 @njit(**JIT)
 def _incidence(row_start, nbr, n):
-    """For each particle ``k``, the list entries where it is the partner ``j`` (``p``, ascending),
-    with ``OWN_ROW`` in the place of its own row: after the entries of rows before ``k``, before
-    those of rows after it. A self-image pair (``j == i``) belongs to its row only."""
+    """For each particle, its list entries in ascending order, encoded 2 p + (0: as i, 1: as j)."""
+    m = nbr.shape[0]
     start = np.zeros(n + 1, np.int64)
     for i in range(n):
-        start[i + 1] += 1
         for p in range(row_start[i], row_start[i + 1]):
-            j = nbr[p]
-            if j != i:
-                start[j + 1] += 1
+            start[i + 1] += 1
+            start[nbr[p] + 1] += 1
     for i in range(n):
         start[i + 1] += start[i]
     fill = start[:-1].copy()
-    entries = np.empty(start[n], np.int64)
-    # rows in ascending order: every particle's entries come out ascending
+    entries = np.empty(2 * m, np.int64)
     for i in range(n):
-        entries[fill[i]] = OWN_ROW
-        fill[i] += 1
         for p in range(row_start[i], row_start[i + 1]):
             j = nbr[p]
-            if j != i:
-                entries[fill[j]] = p
-                fill[j] += 1
+            entries[fill[i]] = 2 * p
+            fill[i] += 1
+            entries[fill[j]] = 2 * p + 1
+            fill[j] += 1
+    # entries of particle k as j (from rows i < k) were filled before its own row: ascending p
+    # holds except for self-image pairs, which are sorted here.
+    for k in range(n):
+        a, b = start[k], start[k + 1]
+        for u in range(a + 1, b):
+            e = entries[u]
+            q = u - 1
+            while q >= a and entries[q] > e:
+                entries[q + 1] = entries[q]
+                q -= 1
+            entries[q + 1] = e
     return start, entries
 
 
 @njit(**JIT_PARALLEL)
 def _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
-                          kn, kt, mu, gamma_n, gamma_t, frictional, damped, pair_f, force, torque,
-                          counts, row_fn):
-    """Each list entry's (fx, fy, f_t) into ``pair_f [m, 3]`` (zeros if not touching) and each
-    row's own sums (force and torque on ``i``, from zero, as ``_forces_serial`` keeps them) into
-    ``force``, ``torque``, in parallel over rows; the number of touching pairs and the sum of
-    |f_n| of each row into ``counts [n]`` and ``row_fn [n]`` when they have length n (skipped
-    when empty). ``_gather`` then adds the partners' entries around the own sums."""
+                          kn, kt, mu, gamma_n, gamma_t, frictional, damped, pair_f, counts,
+                          row_fn):
+    """Each list entry's (fx, fy, f_t) into ``pair_f [m, 3]`` (zeros if not touching), in
+    parallel over rows; the number of touching pairs and the sum of |f_n| of each row into
+    ``counts [n]`` and ``row_fn [n]`` when they have length n (skipped when empty)."""
     n = x.shape[0]
     lx, ly, xy = box[0], box[1], box[2]
     stats = counts.shape[0] == n
@@ -232,7 +231,6 @@ def _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spri
             rthi = ai * (c * dth[i])
         cnt = 0
         sfn = 0.0
-        fxi = fyi = ti = 0.0
         for p in range(np.uint64(row_start[i]), np.uint64(row_start[i + 1])):
             j = nbr[p]
             dx = x[j, 0] + shift[p, 0] * lx + shift[p, 1] * xy - xi
@@ -265,54 +263,33 @@ def _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spri
                                             gamma_t, frictional, damped)
             if frictional:
                 spring[p] = s
-                ti += ai * ft
-            fxi += fx
-            fyi += fy
-            if j == i:  # a self-image pair: both ends in the own sums, as in the serial kernel
-                fxi -= fx
-                fyi -= fy
-                if frictional:
-                    ti += aj * ft
             pair_f[p, 0] = fx
             pair_f[p, 1] = fy
             pair_f[p, 2] = ft
             cnt += 1
             sfn += abs(fn)
-        force[i, 0] = fxi
-        force[i, 1] = fyi
-        torque[i] = ti
         if stats:
             counts[i] = cnt
             row_fn[i] = sfn
 
 
-@njit(inline="always", **JIT)
-def _gather_one(k, radii, pair_f, inc_start, inc_entries, force, torque):
-    """Particle ``k``'s force and torque: its own row's sums (in ``force``, ``torque``) and its
-    entries as partner, added in the canonical pair order (``_incidence``)."""
-    fx = 0.0
-    fy = 0.0
-    tq = 0.0
-    ak = radii[k]
-    for u in range(np.uint64(inc_start[k]), np.uint64(inc_start[k + 1])):
-        p = inc_entries[u]
-        if p == OWN_ROW:
-            fx += force[k, 0]
-            fy += force[k, 1]
-            tq += torque[k]
-        else:
-            fx -= pair_f[p, 0]
-            fy -= pair_f[p, 1]
-            tq += ak * pair_f[p, 2]
-    return fx, fy, tq
-
-
 @njit(**JIT_PARALLEL)
 def _gather(radii, pair_f, inc_start, inc_entries, frictional, force, torque):
-    """Force and torque of each particle (``_gather_one``), in place."""
+    """Force and torque of each particle: its entries of ``pair_f`` in ascending pair order."""
     n = force.shape[0]
     for k in numba.prange(n):
-        fx, fy, tq = _gather_one(k, radii, pair_f, inc_start, inc_entries, force, torque)
+        fx = 0.0
+        fy = 0.0
+        tq = 0.0
+        ak = radii[k]
+        for u in range(np.uint64(inc_start[k]), np.uint64(inc_start[k + 1])):
+            e = np.uint64(inc_entries[u])
+            p = e >> np.uint64(1)
+            # -1 as j: x + (-1) f is x - f exactly, and no branch to mispredict
+            sg = 1.0 - 2.0 * np.float64(e & np.uint64(1))
+            fx += sg * pair_f[p, 0]
+            fy += sg * pair_f[p, 1]
+            tq += ak * pair_f[p, 2]
         force[k, 0] = fx
         force[k, 1] = fy
         torque[k] = tq if frictional else 0.0
@@ -327,8 +304,8 @@ def _forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, d
     counts = np.empty(n, np.int64)
     row_fn = np.empty(n)
     _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
-                          kn, kt, mu, gamma_n, gamma_t, frictional, damped, pair_f, force, torque,
-                          counts, row_fn)
+                          kn, kt, mu, gamma_n, gamma_t, frictional, damped, pair_f, counts,
+                          row_fn)
     _gather(radii, pair_f, inc_start, inc_entries, frictional, force, torque)
     ncontact = 0
     fn_sum = 0.0

@@ -36,7 +36,7 @@ import numpy as np
 from ._config import (FLAG_FORCES_CURRENT, FLAG_HALF_KICK, JIT, JIT_PARALLEL,
                       LAW_GAMMA_N, LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, PARALLEL_CHUNKS, STATUS_DONE,
                       STATUS_NONFINITE, STATUS_REBUILD, njit)
-from .forces import _forces_serial, _gather_one, _pair_forces_parallel, _pair_meff
+from .forces import _forces_serial, _pair_forces_parallel, _pair_meff
 from .neighbors import _cell_order, _storage_list, affine_map
 
 
@@ -131,15 +131,13 @@ def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam
                 tq = 0.0
                 ak = radii[k]
                 for u in range(np.uint64(inc_start[k]), np.uint64(inc_start[k + 1])):
-                    p = inc_entries[u]
-                    if p < 0:  # OWN_ROW: the sums of k's own row
-                        fx += force[k, 0]
-                        fy += force[k, 1]
-                        tq += torque[k]
-                    else:
-                        fx -= pair_f[p, 0]
-                        fy -= pair_f[p, 1]
-                        tq += ak * pair_f[p, 2]
+                    e = np.uint64(inc_entries[u])
+                    p = e >> np.uint64(1)
+                    # -1 as j: x + (-1) f is x - f exactly, and no branch to mispredict
+                    sg = 1.0 - 2.0 * np.float64(e & np.uint64(1))
+                    fx += sg * pair_f[p, 0]
+                    fy += sg * pair_f[p, 1]
+                    tq += ak * pair_f[p, 2]
                 force[k, 0] = fx
                 force[k, 1] = fy
                 torque[k] = tq if frictional else 0.0
@@ -206,7 +204,7 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
             if pair_f is not None:
                 _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
                                       dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
-                                      pair_f, force, torque, no_counts, no_fn)
+                                      pair_f, no_counts, no_fn)
             else:
                 _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth,
                                c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)

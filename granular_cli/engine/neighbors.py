@@ -423,7 +423,7 @@ def _storage_list(order, row_start, nbr, shift, spring, meff, inc_start, inc_ent
         u_s = inc_start_s[q]
         for u in range(inc_start[k], inc_start[k + 1]):
             e = inc_entries[u]
-            inc_s[u_s] = pmap[e] if e >= 0 else e  # OWN_ROW stays
+            inc_s[u_s] = 2 * pmap[e >> 1] + (e & 1)
             u_s += 1
         inc_start_s[q + 1] = u_s
     return row_s, nbr_s, shift_s, spring_s, meff_s, pmap, inc_start_s, inc_s
