@@ -5,7 +5,8 @@ with a busy loop on the other core, medians of repeats, one JSON line per cell.
     python bench/scale_table.py [--granmod .venv/bin/granmod] [--out table.jsonl]
 
 Each cell is `granmod bench scale --n N --steps S --threads T --kernels K [--busy] --reference-n
-3000 --json` (S = 2000, 600, 100, 100 steps; 3 repeats, 2 at 1e6); the line carries the median
+3000 --json` (S = 2000, 1000, 600, 520 steps, all above threads.MIN_TRIAL_RUN, so that the 2-thread runs
+time their kernels; 3 repeats, 2 at 1e6; the forced-parallel busy cells only up to 1e4); the line carries the median
 and every repeat's ns per particle-step (wall and CPU), the peak RSS, the kernels' timings and
 choice (threads.py), the ratio to N = 3000 measured in the same run, and the other load.
 """
@@ -19,7 +20,7 @@ import statistics
 import subprocess
 import time
 
-SIZES = {3000: (2000, 3), 10000: (600, 3), 100000: (100, 3), 1000000: (100, 2)}  # steps, repeats
+SIZES = {3000: (2000, 3), 10000: (1000, 3), 100000: (600, 3), 1000000: (520, 2)}  # steps, repeats
 
 
 def cell(granmod: str, n: int, threads: int, busy: bool, kernels: str = "auto") -> dict | None:
@@ -56,6 +57,8 @@ def main():
         for n in SIZES:
             for threads, kernels in ((1, "auto"), (2, "auto"), (2, "parallel")):
                 for busy in (False, True):
+                    if busy and kernels == "parallel" and n > 10000:
+                        continue  # 3-6x slower: minutes, and shown at the smaller sizes
                     rec = cell(args.granmod, n, threads, busy, kernels)
                     if rec is not None:
                         out.write(json.dumps(rec) + "\n")

@@ -6,9 +6,12 @@ disks on; on a machine whose other core is busy they are 3-6x slower than one (a
 thread stalls the other at every barrier). So the run itself is the measurement, and the trial
 of the parallel kernels is kept short, since on a busy machine every step of it is lost:
 
-1. a timed block of serial steps (about 1/64 of the run, 4 to 50 steps);
+1. a timed block of serial steps (about 1/64 of the run, 8 to 50 steps);
 2. one untimed parallel step (it wakes the threads and, the first time in the process, loads
-   or compiles the kernels), then PARALLEL_PROBE_STEPS timed parallel steps;
+   or compiles the kernels), then two timed calls of PROBE_SHORT and PROBE_LONG steps: the
+   parallel time per step is their difference over the difference of their steps, since every
+   call of the parallel kernels first copies the state into cell order (once per list build in
+   a real run, but as long as several steps in a probe);
 3. the rest on the faster, the parallel kernels only if faster by GAIN. Every later call is
    timed too, so a kernel that slows down is left.
 
@@ -16,7 +19,7 @@ The times are kept per (kernel kind, disks, threads) for the process; the kernel
 tried again once its time is older than RETRY_SECONDS, since the load of a shared machine
 changes. No step is spent on copies. A run shorter than MIN_TRIAL_RUN steps takes the faster
 kernel known, or the serial one when none is known: a trial on a busy machine costs about
-(1 + PARALLEL_PROBE_STEPS) x 5 serial steps, at most 10% of such a run.
+(PRIME_STEPS + PROBE_SHORT + PROBE_LONG) x 5 serial steps, at most a tenth of such a run.
 """
 
 from __future__ import annotations
@@ -24,12 +27,13 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-SERIAL_BLOCK_MIN = 4      # the timed serial block: at least this many steps ...
+SERIAL_BLOCK_MIN = 8      # the timed serial block: at least this many steps ...
 SERIAL_BLOCK_MAX = 50     # ... at most this many ...
 SERIAL_FRACTION = 1 / 64  # ... and about this fraction of the steps the run has left
 PRIME_STEPS = 1           # the untimed parallel step before the timed ones
-PARALLEL_PROBE_STEPS = 4  # the timed parallel steps of a trial
-MIN_TRIAL_RUN = 256
+PROBE_SHORT = 2           # the two timed parallel calls of a trial
+PROBE_LONG = 6
+MIN_TRIAL_RUN = 512
 GAIN = 1.05               # the parallel kernels are kept only if faster by this factor
 RETRY_SECONDS = 30.0      # a kernel's time is taken again after this long
 SMOOTHING = 0.5           # weight of a new call in a kernel's (fresh) time per step
@@ -38,12 +42,13 @@ SMOOTHING = 0.5           # weight of a new call in a kernel's (fresh) time per 
 @dataclass
 class KernelTimes:
     """Seconds per step of each kernel ("serial", "parallel"), when each was last timed, and
-    whether the last call was the untimed step that primes the parallel kernels."""
+    where a trial of the parallel kernels stands."""
     per_step: dict = field(default_factory=dict)
     timed_at: dict = field(default_factory=dict)
     blocks: dict = field(default_factory=dict)
     warm: set = field(default_factory=set)  # kernels that ran once: compiled or loaded
-    primed: bool = False
+    probe: int = 0            # the parallel trial's next call: 0 prime, 1 short, 2 long
+    short: tuple = (0.0, 0)   # the short call's (seconds, steps)
 
     def record(self, kernel: str, seconds: float, steps: int, now: float | None = None,
                timed: bool = True):
@@ -51,11 +56,25 @@ class KernelTimes:
         (``timed`` False: a kernel's first call, or the priming step) only marks it."""
         first = kernel not in self.warm
         self.warm.add(kernel)
-        self.primed = kernel == "parallel" and not timed
+        probe, self.probe = self.probe, 0
+        if kernel == "parallel" and not timed:
+            self.probe = 1
+            return
         if not timed or first or steps <= 0 or seconds <= 0:
             return
         now = time.monotonic() if now is None else now
         new = seconds / steps
+        if kernel == "parallel" and probe == 1:
+            self.short = (seconds, steps)
+            self.probe = 2
+            return
+        if kernel == "parallel" and probe == 2:
+            s0, k0 = self.short
+            if steps <= k0:  # the long call ended early (a list build): probe again
+                self.probe = 1
+                return
+            marginal = (seconds - s0) / (steps - k0)
+            new = marginal if marginal > 0 else new
         # a time older than RETRY_SECONDS is of another load: replaced, not averaged
         old = self.per_step.get(kernel) if self.fresh(kernel, now) else None
         self.per_step[kernel] = new if old is None else SMOOTHING * new + (1 - SMOOTHING) * old
@@ -94,9 +113,9 @@ def plan(times: KernelTimes, remaining: int,
         block = int(remaining * SERIAL_FRACTION)
         return "serial", min(SERIAL_BLOCK_MAX, max(SERIAL_BLOCK_MIN, block)), True
     if not times.fresh("parallel", now):
-        if not times.primed:
+        if times.probe == 0:
             return "parallel", PRIME_STEPS, False
-        return "parallel", PARALLEL_PROBE_STEPS, True
+        return "parallel", PROBE_SHORT if times.probe == 1 else PROBE_LONG, True
     return times.faster(), remaining, True
 
 

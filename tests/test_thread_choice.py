@@ -14,7 +14,7 @@ from granular_cli import simulation, threads
 from granular_cli.packing import relaxed_packing
 from granular_cli.simulation import PARALLEL_MIN_PARTICLES, Simulation
 from granular_cli.state import ContactLaw
-from granular_cli.threads import (GAIN, MIN_TRIAL_RUN, PARALLEL_PROBE_STEPS, PRIME_STEPS,
+from granular_cli.threads import (GAIN, MIN_TRIAL_RUN, PRIME_STEPS, PROBE_LONG, PROBE_SHORT,
                                   RETRY_SECONDS, SERIAL_BLOCK_MAX, SERIAL_BLOCK_MIN,
                                   KernelTimes, plan)
 
@@ -41,18 +41,34 @@ def test_a_trial_is_a_serial_block_then_a_primed_parallel_probe():
     assert "serial" not in t.per_step and "serial" in t.warm
     # a 64th of the run, within its bounds
     assert plan(t, 10_000, now=0.0) == ("serial", SERIAL_BLOCK_MAX, True)
-    assert plan(t, 640, now=0.0) == ("serial", 10, True)
+    assert plan(t, 1280, now=0.0) == ("serial", 20, True)
     assert plan(t, MIN_TRIAL_RUN, now=0.0) == ("serial", SERIAL_BLOCK_MIN, True)
     t.record("serial", 1.0, 10, now=0.0)
     # one untimed parallel step wakes the threads (and loads the kernels) ...
     assert plan(t, 10_000, now=0.1) == ("parallel", PRIME_STEPS, False)
     t.record("parallel", 9.0, PRIME_STEPS, now=0.1, timed=False)
-    assert t.primed and "parallel" not in t.per_step
-    # ... then a few timed ones
-    assert plan(t, 10_000, now=0.1) == ("parallel", PARALLEL_PROBE_STEPS, True)
-    t.record("parallel", 0.05 * PARALLEL_PROBE_STEPS, PARALLEL_PROBE_STEPS, now=0.2)
-    assert not t.primed and t.per_step["parallel"] == pytest.approx(0.05)
-    assert plan(t, 10_000, now=0.3) == ("parallel", 10_000, True)
+    assert t.probe == 1 and "parallel" not in t.per_step
+    # ... then a short and a long timed call: the time per step is their difference, free of
+    # what every call costs once (0.3 s here)
+    assert plan(t, 10_000, now=0.1) == ("parallel", PROBE_SHORT, True)
+    t.record("parallel", 0.3 + 0.05 * PROBE_SHORT, PROBE_SHORT, now=0.2)
+    assert plan(t, 10_000, now=0.2) == ("parallel", PROBE_LONG, True)
+    t.record("parallel", 0.3 + 0.05 * PROBE_LONG, PROBE_LONG, now=0.3)
+    assert t.probe == 0 and t.per_step["parallel"] == pytest.approx(0.05)
+    assert plan(t, 10_000, now=0.4) == ("parallel", 10_000, True)
+
+
+def test_a_long_probe_cut_short_by_a_list_build_is_taken_again():
+    t = timed(serial=1.0, parallel=1.0, at=0.0)
+    t.per_step.pop("parallel")
+    t.probe = 1
+    t.record("parallel", 0.2, PROBE_SHORT, now=0.0)
+    t.record("parallel", 0.2, PROBE_SHORT, now=0.0)  # the long call stopped early
+    assert "parallel" not in t.per_step
+    assert plan(t, 10_000, now=0.0) == ("parallel", PROBE_SHORT, True)
+    # a serial call between restarts the trial from its priming step
+    t.record("serial", 1.0, 1, now=0.0)
+    assert plan(t, 10_000, now=0.0) == ("parallel", PRIME_STEPS, False)
 
 
 def test_the_faster_kernel_runs_the_rest_and_threads_must_gain_five_percent():
@@ -68,7 +84,7 @@ def test_a_trial_on_a_busy_machine_costs_at_most_a_tenth_of_the_shortest_run_tri
     """Measured on this machine with a busy loop on the other core: the parallel kernels 3-6x
     slower than the serial one. The steps of a trial beyond the serial ones it replaces."""
     slowdown = 6.0
-    lost = (PRIME_STEPS + PARALLEL_PROBE_STEPS) * (slowdown - 1.0)
+    lost = (PRIME_STEPS + PROBE_SHORT + PROBE_LONG) * (slowdown - 1.0)
     assert lost <= 0.1 * MIN_TRIAL_RUN
 
 
@@ -78,9 +94,9 @@ def test_the_kernel_not_in_use_is_timed_again_once_its_time_is_old():
     assert plan(t, 5000, now=RETRY_SECONDS - 1)[0] == "serial"
     assert plan(t, 5000, now=RETRY_SECONDS + 1) == ("parallel", PRIME_STEPS, False)
     t.record("parallel", 1.0, PRIME_STEPS, now=RETRY_SECONDS + 1, timed=False)
-    assert plan(t, 5000, now=RETRY_SECONDS + 1) == ("parallel", PARALLEL_PROBE_STEPS, True)
+    t.record("parallel", 0.2 * PROBE_SHORT, PROBE_SHORT, now=RETRY_SECONDS + 1)
     # the machine became idle: the new time replaces the old one ...
-    t.record("parallel", 0.2 * PARALLEL_PROBE_STEPS, PARALLEL_PROBE_STEPS, now=RETRY_SECONDS + 2)
+    t.record("parallel", 0.2 * PROBE_LONG, PROBE_LONG, now=RETRY_SECONDS + 2)
     assert t.per_step["parallel"] == pytest.approx(0.2)
     assert plan(t, 5000, now=RETRY_SECONDS + 3) == ("parallel", 5000, True)
     # ... and later calls within RETRY_SECONDS are averaged with it
