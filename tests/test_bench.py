@@ -3,6 +3,8 @@ asserted: it is measured by the commands themselves)."""
 
 import json
 
+import pytest
+
 from typer.testing import CliRunner
 
 from granular_cli.cli.main import app
@@ -41,6 +43,21 @@ def test_bench_scale_reports_time_and_memory():
     assert out["n"] == 400 and out["steps"] == 10
     assert out["peak_rss_mb"] >= out["rss_before_mb"] > 0
     assert out["ns_per_particle_step"] > 0
+
+
+def test_bench_scale_alternates_pairs_and_takes_the_median_ratio():
+    res = runner.invoke(app, ["bench", "scale", "--n", "400", "--steps", "10", "--reference-n",
+                              "200", "--pairs", "3", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    ref = out["reference"]
+    assert out["pairs"] == 3 and len(out["all_ns_per_particle_step"]) == 3
+    assert len(ref["all_ns_per_particle_step"]) == 3 and ref["steps"] == 20
+    ratios = [a / b for a, b in zip(out["all_ns_per_particle_step"],
+                                    ref["all_ns_per_particle_step"])]
+    assert out["all_ratios"] == pytest.approx(ratios)
+    assert out["ratio_to_reference"] == pytest.approx(sorted(ratios)[1])
+    assert out["ns_per_particle_step"] == pytest.approx(sorted(out["all_ns_per_particle_step"])[1])
 
 
 def test_bench_md_rejects_bad_arguments():

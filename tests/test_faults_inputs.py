@@ -732,7 +732,10 @@ OPTION_CASES = [
                           ("--repeats", ("0",)))
       for label, value in ((v.replace("-", "minus"), v) for v in values)],
     *[_opt(f"bench-scale-{opt[2:]}-0", (lambda c, o=opt: ["bench", "scale", o, "0"]), opt)
-      for opt in ("--n", "--steps", "--threads")],
+      for opt in ("--n", "--steps", "--threads", "--pairs")],
+    _opt("bench-md-kernels-fast", lambda c: ["bench", "md", "--kernels", "fast"], "--kernels"),
+    _opt("bench-scale-kernels-fast", lambda c: ["bench", "scale", "--kernels", "fast"],
+         "--kernels"),
     _opt("bench-stability-n-1", lambda c: ["bench", "stability", "--n", "1"], "--n"),
     _opt("bench-stability-steps-0", lambda c: ["bench", "stability", "--steps", "0"], "--steps"),
     _opt("bench-accuracy-n-5", lambda c: ["bench", "accuracy", "--n", "5"], "--n"),

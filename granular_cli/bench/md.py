@@ -168,13 +168,15 @@ def shuffled(state: State, seed: int = 0) -> State:
 def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
                 sort: bool = False, reference_n: int | None = 3000, busy: bool = False,
                 shuffle: bool = False, resort: bool | str = False,
-                kernels: str = "auto") -> dict:
+                kernels: str = "auto", pairs: int = 1) -> dict:
     """``granmod bench scale``: wall and CPU time, throughput and peak RSS of a short run at large
     n, and (``reference_n``) of the same number of particle-steps at a small n in the same run,
-    so that the cost of size is one ratio. ``busy``: with a busy loop on another core meanwhile
-    (the shared node a sweep runs on). ``shuffle``: the disks in random order first (as a file
-    may hold them); ``resort``, ``kernels``: the Simulation's settings (relabel.py, threads.py;
-    the re-sorts and the timed blocks are counted)."""
+    so that the cost of size is one ratio. ``pairs``: that many (reference, large) runs,
+    alternated; times are medians and the ratio the median of the pairs' ratios, steadier on a
+    machine whose speed drifts. ``busy``: with a busy loop on another core meanwhile (the
+    shared node a sweep runs on). ``shuffle``: the disks in random order first (as a file may
+    hold them); ``resort``, ``kernels``: the Simulation's settings (relabel.py, threads.py; the
+    re-sorts and the timed blocks are counted)."""
     _, _, warm = _timed_md(prepare_packing(300, seed=seed, relax_iter=50), 5, 1)  # compile
     warm.resort_now()  # ... the re-sort's kernels too, before measuring
     if threads > 1:
@@ -188,26 +190,41 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
     if sort:
         state = spatial_order(state)
     t_prep = time.perf_counter() - t0
-    reference = None
+    small = None
+    if reference_n:
+        small = prepare_packing(reference_n, seed=seed)
+        if shuffle:
+            small = shuffled(small, seed)
+        small_steps = max(1, round(steps * state.n / small.n))
+    ref_runs, runs = [], []
     with busy_core(busy):
-        if reference_n:
-            small = prepare_packing(reference_n, seed=seed)
-            if shuffle:
-                small = shuffled(small, seed)
-            small_steps = max(1, round(steps * state.n / small.n))
-            with MachineLoad() as load_ref:
+        for _ in range(pairs):
+            if small is not None:
+                with MachineLoad() as load_ref:
+                    c0 = time.process_time()
+                    sec_ref, _, sim_ref = _timed_md(small, small_steps, threads, resort, kernels)
+                    cpu_ref = time.process_time() - c0
+                ref_runs.append((sec_ref, cpu_ref, sim_ref, load_ref.fraction))
+            with MachineLoad() as load:
                 c0 = time.process_time()
-                sec_ref, _, sim_ref = _timed_md(small, small_steps, threads, resort, kernels)
-                cpu_ref = time.process_time() - c0
-            reference = {"n": small.n, "steps": small_steps,
-                         "ns_per_particle_step": 1e9 * sec_ref / (small.n * small_steps),
-                         "cpu_ns_per_particle_step": 1e9 * cpu_ref / (small.n * small_steps),
-                         "thread_choice": sim_ref.thread_choice,
-                         "background_load": load_ref.fraction}
-        with MachineLoad() as load:
-            c0 = time.process_time()
-            seconds, rebuilds, sim = _timed_md(state, steps, threads, resort, kernels)
-            cpu = time.process_time() - c0
+                seconds, rebuilds, sim = _timed_md(state, steps, threads, resort, kernels)
+                cpu = time.process_time() - c0
+            runs.append((seconds, cpu, rebuilds, sim, load.fraction))
+    reference = None
+    if ref_runs:
+        ns_ref = [1e9 * r[0] / (small.n * small_steps) for r in ref_runs]
+        reference = {"n": small.n, "steps": small_steps,
+                     "ns_per_particle_step": statistics.median(ns_ref),
+                     "all_ns_per_particle_step": ns_ref,
+                     "cpu_ns_per_particle_step": statistics.median(
+                         1e9 * r[1] / (small.n * small_steps) for r in ref_runs),
+                     "thread_choice": ref_runs[-1][2].thread_choice,
+                     "background_load": max(r[3] for r in ref_runs)}
+    all_ns = [1e9 * r[0] / (state.n * steps) for r in runs]
+    seconds = statistics.median(r[0] for r in runs)
+    cpu = statistics.median(r[1] for r in runs)
+    rebuilds, sim = runs[-1][2], runs[-1][3]
+    other_load = max(r[4] for r in runs)  # the largest of the pairs
     out = {
         "n": state.n, "steps": steps, "threads": threads, "parallel": sim.parallel,
         "kernels": kernels, "thread_choice": sim.thread_choice,
@@ -221,9 +238,12 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
         "pairs_per_particle": len(sim.nlist.nbr) / state.n,
         "sorted": sort, "busy_loop": busy, "shuffled": shuffle, "resort": resort,
         "resorts": sim.resorts,
-        "background_load": load.fraction,
+        "background_load": other_load,
         "reference": reference,
+        "pairs": pairs, "all_ns_per_particle_step": all_ns,
     }
     if reference:
-        out["ratio_to_reference"] = out["ns_per_particle_step"] / reference["ns_per_particle_step"]
+        ratios = [a / b for a, b in zip(all_ns, reference["all_ns_per_particle_step"])]
+        out["all_ratios"] = ratios
+        out["ratio_to_reference"] = statistics.median(ratios)
     return out

@@ -98,6 +98,8 @@ def scale_cmd(
                                           "first (as a file may hold them).")] = False,
     resort: Annotated[str, typer.Option(help="Re-sort the disks along space during the run: "
                                         "on, off or auto (the [run] resort setting).")] = "off",
+    pairs: Annotated[int, typer.Option(
+        help="Alternate this many (reference, large) runs; medians and the median ratio.")] = 1,
     kernels: Annotated[str, typer.Option(
         help="auto: time the serial and parallel kernels on the run's first steps and keep the "
              "faster (what every run does); parallel: the parallel kernels throughout.")] = "auto",
@@ -105,8 +107,8 @@ def scale_cmd(
 ):
     """Wall time, ns per particle-step and peak memory of a short MD run of a large packing,
     against a small one in the same run."""
-    if n < 2 or steps < 1 or threads < 1:
-        fail("--n must be >= 2, --steps and --threads >= 1")
+    if n < 2 or steps < 1 or threads < 1 or pairs < 1:
+        fail("--n must be >= 2, --steps, --threads and --pairs >= 1")
     choices = {"on": True, "off": False, "auto": "auto"}
     if resort not in choices:
         fail(f"--resort must be on, off or auto, got {resort!r}")
@@ -115,7 +117,7 @@ def scale_cmd(
 
     res = bench_scale(n=n, steps=steps, threads=threads, seed=seed, sort=sort,
                       reference_n=reference_n or None, busy=busy, shuffle=shuffle,
-                      resort=choices[resort], kernels=kernels)
+                      resort=choices[resort], kernels=kernels, pairs=pairs)
     if as_json:
         typer.echo(json.dumps(res))
         return
@@ -125,8 +127,10 @@ def scale_cmd(
          f"re-sorts {res['resorts']}")
     ref = res.get("reference")
     if ref:
+        ratios = ", ".join(f"{r:.2f}" for r in res["all_ratios"])
         _say(f"  n = {ref['n']} in the same run: {ref['ns_per_particle_step']:.2f} ns/particle-step;"
-             f" ratio {res['ratio_to_reference']:.2f}")
+             f" ratio {res['ratio_to_reference']:.2f}"
+             + (f" (median of {pairs} alternated pairs: {ratios})" if pairs > 1 else ""))
     _say(f"  peak RSS {res['peak_rss_mb']:.0f} MB (after start-up and compilation "
          f"{res['rss_before_mb']:.0f} MB); preparation {res['prepare_s']:.1f} s; other load "
          f"{100 * res['background_load']:.0f}% of the CPUs" + (" (with a busy loop)" if busy else ""))
