@@ -204,12 +204,15 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
                     c0 = time.process_time()
                     sec_ref, _, sim_ref = _timed_md(small, small_steps, threads, resort, kernels)
                     cpu_ref = time.process_time() - c0
-                ref_runs.append((sec_ref, cpu_ref, sim_ref, load_ref.fraction))
+                ref_choice = sim_ref.thread_choice
+                ref_runs.append((sec_ref, cpu_ref, load_ref.fraction))
+                del sim_ref  # one simulation alive at a time: the peak RSS is one run's
+            sim = None
             with MachineLoad() as load:
                 c0 = time.process_time()
                 seconds, rebuilds, sim = _timed_md(state, steps, threads, resort, kernels)
                 cpu = time.process_time() - c0
-            runs.append((seconds, cpu, rebuilds, sim, load.fraction))
+            runs.append((seconds, cpu, rebuilds, load.fraction))
     reference = None
     if ref_runs:
         ns_ref = [1e9 * r[0] / (small.n * small_steps) for r in ref_runs]
@@ -218,13 +221,13 @@ def bench_scale(n: int, steps: int = 100, threads: int = 1, seed: int = 0,
                      "all_ns_per_particle_step": ns_ref,
                      "cpu_ns_per_particle_step": statistics.median(
                          1e9 * r[1] / (small.n * small_steps) for r in ref_runs),
-                     "thread_choice": ref_runs[-1][2].thread_choice,
-                     "background_load": max(r[3] for r in ref_runs)}
+                     "thread_choice": ref_choice,
+                     "background_load": max(r[2] for r in ref_runs)}
     all_ns = [1e9 * r[0] / (state.n * steps) for r in runs]
     seconds = statistics.median(r[0] for r in runs)
     cpu = statistics.median(r[1] for r in runs)
-    rebuilds, sim = runs[-1][2], runs[-1][3]
-    other_load = max(r[4] for r in runs)  # the largest of the pairs
+    rebuilds = runs[-1][2]
+    other_load = max(r[3] for r in runs)  # the largest of the pairs
     out = {
         "n": state.n, "steps": steps, "threads": threads, "parallel": sim.parallel,
         "kernels": kernels, "thread_choice": sim.thread_choice,
