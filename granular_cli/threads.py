@@ -1,8 +1,8 @@
 """Which kernels a run uses, serial or parallel, from timing the run's own steps.
 
 The serial and parallel kernels give bitwise the same trajectory, so a run may switch between
-them at any call of a kernel. On an idle machine two threads are faster from a few thousand
-disks on; on a machine whose other core is busy they are 3-6x slower than one (a descheduled
+them at any call of a kernel. On an idle machine two threads can be faster from a few thousand
+disks on; on a machine whose other core is busy they were 1.7-7x slower than one (a descheduled
 thread stalls the other at every barrier). So the run itself is the measurement, and the trial
 of the parallel kernels is kept short, since on a busy machine every step of it is lost:
 
@@ -17,9 +17,10 @@ of the parallel kernels is kept short, since on a busy machine every step of it 
 
 The times are kept per (kernel kind, disks, threads) for the process; the kernel not in use is
 tried again once its time is older than RETRY_SECONDS, since the load of a shared machine
-changes. No step is spent on copies. A run shorter than MIN_TRIAL_RUN steps takes the faster
-kernel known, or the serial one when none is known: a trial on a busy machine costs about
-(PRIME_STEPS + PROBE_SHORT + PROBE_LONG) x 5 serial steps, at most a tenth of such a run.
+changes. Every timed step is a step of the run (nothing is timed on copies). A run shorter than MIN_TRIAL_RUN steps takes the faster
+kernel known, or the serial one when none is known: a trial on a machine where the parallel
+kernels are 6x slower costs (PRIME_STEPS + PROBE_SHORT + PROBE_LONG) x 5 serial steps, under a
+tenth of the shortest run that tries.
 """
 
 from __future__ import annotations
