@@ -5,7 +5,7 @@ with a busy loop on the other core, medians of repeats, one JSON line per cell.
     python bench/scale_table.py [--granmod .venv/bin/granmod] [--out table.jsonl]
 
 Each cell is `granmod bench scale --n N --steps S --threads T --kernels K [--busy] --reference-n
-3000 --json` (S = 2000, 1000, 600, 520 steps, all above threads.MIN_TRIAL_RUN, so that the 2-thread runs
+3000 --pairs 2 --json` (S = 2000, 1000, 600, 520 steps, all above threads.MIN_TRIAL_RUN, so that the 2-thread runs
 time their kernels; 3 repeats, 2 at 1e6; the forced-parallel busy cells only up to 1e4); the line carries the median
 and every repeat's ns per particle-step (wall and CPU), the peak RSS, the kernels' timings and
 choice (threads.py), the ratio to N = 3000 measured in the same run, and the other load.
@@ -21,13 +21,14 @@ import subprocess
 import time
 
 SIZES = {3000: (2000, 3), 10000: (1000, 3), 100000: (600, 3), 1000000: (520, 2)}  # steps, repeats
+PAIRS = 2  # alternated (reference, large) runs inside each repeat, for a steadier ratio
 
 
 def cell(granmod: str, n: int, threads: int, busy: bool, kernels: str = "auto") -> dict | None:
     steps, repeats = SIZES[n]
     cmd = [granmod, "bench", "scale", "--n", str(n), "--steps", str(steps), "--threads",
            str(threads), "--kernels", kernels, "--reference-n", "0" if n == 3000 else "3000",
-           "--json"]
+           "--pairs", str(PAIRS), "--json"]
     rows = []
     for _ in range(repeats):
         p = subprocess.run(cmd + (["--busy"] if busy else []), capture_output=True, text=True)
@@ -44,6 +45,7 @@ def cell(granmod: str, n: int, threads: int, busy: bool, kernels: str = "auto") 
             "peak_rss_mb": max(r["peak_rss_mb"] for r in rows),
             "thread_choice": rows[0]["thread_choice"],
             "ratio_to_3000": [r["ratio_to_reference"] for r in rows if "ratio_to_reference" in r],
+            "pair_ratios": [r.get("all_ratios") for r in rows if "all_ratios" in r],
             "background_load": [r["background_load"] for r in rows],
             "loadavg": os.getloadavg()[0], "time": time.strftime("%H:%M:%S")}
 
