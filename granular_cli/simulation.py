@@ -306,9 +306,11 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         target = min(nsteps, ENERGY_CHECK_EVERY)
         while True:
             parallel, cap, timed = self._plan(times, target - done)
+            args = self._kernel_args(parallel)
+            if parallel and self.resort:  # kept in spatial order: no copy into cell order
+                args = args[:6] + (False,) + args[7:]
             t0 = time.perf_counter()
-            status, k = self._md_kernel(min(cap, target - done), dt, background_damping,
-                                        *self._kernel_args(parallel))
+            status, k = self._md_kernel(min(cap, target - done), dt, background_damping, *args)
             self._record(times, parallel, time.perf_counter() - t0, k, timed)
             done += k
             self.force_evaluations += k

@@ -256,7 +256,9 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
     ``particles`` (arrays.ParticleArrays) and ``vlist`` (arrays.VerletArrays) are changed in
     place; ``box`` is the cell ``(Lx, Ly, xy)``; ``background_damping`` is a rate (1/time) on every velocity; ``inc_start``,
     ``inc_entries`` (forces._incidence) and ``pair_f [m, 3]`` are the parallel work arrays, None
-    for a serial run (then the parallel kernels are never compiled).
+    for a serial run (then the parallel kernels are never compiled). With them, ``parallel``
+    True copies the state into cell order first (below); False runs the parallel kernels on the
+    arrays as they are, for a caller that keeps the disks in spatial order.
 
     In parallel, the steps run on copies of the state and the list in cell order: each thread
     then works on a band of space, its particles' partners are mostly its own, so the pair pass
@@ -302,6 +304,11 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
                     if frictional:
                         dtheta[i] = dt * w[i] if rebuild else 0.0
             return status, done
+        # in place: the caller keeps the disks in spatial order itself (relabel.py)
+        return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia,
+                        radii, box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y,
+                        lam_xy, affine, skin, meff, law, frictional, damped, inc_start,
+                        inc_entries, pair_f, flags)
     return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii,
                     box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, lam_xy,
                     affine, skin, meff, law, frictional, damped, None, None, None, flags)
