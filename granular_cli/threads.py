@@ -50,6 +50,7 @@ class KernelTimes:
     warm: set = field(default_factory=set)  # kernels that ran once: compiled or loaded
     probe: int = 0            # the parallel trial's next call: 0 prime, 1 short, 2 long
     short: tuple = (0.0, 0)   # the short call's (seconds, steps)
+    trial: bool = False       # a trial has begun: it goes on to its end whatever is left
 
     def record(self, kernel: str, seconds: float, steps: int, now: float | None = None,
                timed: bool = True):
@@ -58,6 +59,8 @@ class KernelTimes:
         first = kernel not in self.warm
         self.warm.add(kernel)
         probe, self.probe = self.probe, 0
+        if kernel == "parallel" and probe == 2:
+            self.trial = False  # the long probe ends the trial (or restarts the probe below)
         if kernel == "parallel" and not timed:
             self.probe = 1
             return
@@ -73,6 +76,7 @@ class KernelTimes:
             s0, k0 = self.short
             if steps <= k0:  # the long call ended early (a list build): probe again
                 self.probe = 1
+                self.trial = True
                 return
             marginal = (seconds - s0) / (steps - k0)
             new = marginal if marginal > 0 else new
@@ -106,8 +110,10 @@ def plan(times: KernelTimes, remaining: int,
     """The kernel for the next call, the most steps it may take before it returns, and whether
     the call is timed: (kernel, cap, timed); cap == remaining outside a trial."""
     now = time.monotonic() if now is None else now
-    if remaining < MIN_TRIAL_RUN:
+    if remaining < MIN_TRIAL_RUN and not times.trial:
         return times.faster() or "serial", remaining, True
+    if not times.fresh("serial", now) or not times.fresh("parallel", now):
+        times.trial = True
     if not times.fresh("serial", now):
         if "serial" not in times.warm:
             return "serial", 1, False

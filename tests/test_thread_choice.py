@@ -104,6 +104,28 @@ def test_the_kernel_not_in_use_is_timed_again_once_its_time_is_old():
     assert t.per_step["parallel"] == pytest.approx(0.5 * 0.4 + 0.5 * 0.2)
 
 
+def test_a_trial_begun_goes_on_when_fewer_than_min_trial_run_steps_are_left():
+    """A run of MIN_TRIAL_RUN + 4 steps: after the serial block fewer than MIN_TRIAL_RUN are
+    left, and the parallel probe must still come (it was skipped: 1e6 disks never tried
+    threads in a 520-step run)."""
+    t = warm()
+    kernel, cap, _ = plan(t, MIN_TRIAL_RUN + 4, now=0.0)
+    assert kernel == "serial"
+    t.record("serial", 1.0 * cap, cap, now=0.0)
+    left = MIN_TRIAL_RUN + 4 - cap
+    assert left < MIN_TRIAL_RUN
+    assert plan(t, left, now=0.0) == ("parallel", PRIME_STEPS, False)
+    t.record("parallel", 1.0, PRIME_STEPS, now=0.0, timed=False)
+    assert plan(t, left - 1, now=0.0) == ("parallel", PROBE_SHORT, True)
+    t.record("parallel", 0.6, PROBE_SHORT, now=0.0)
+    assert plan(t, left - 3, now=0.0) == ("parallel", PROBE_LONG, True)
+    t.record("parallel", 1.4, PROBE_LONG, now=0.0)  # (1.4 - 0.6) / 4 = 0.2 per step
+    assert not t.trial
+    assert plan(t, left - 9, now=0.0) == ("parallel", left - 9, True)
+    # the trial over, a short run does not start another
+    assert plan(t, 100, now=2 * RETRY_SECONDS) == ("parallel", 100, True)
+
+
 def test_short_runs_take_the_known_faster_kernel_or_the_serial_one():
     assert plan(KernelTimes(), MIN_TRIAL_RUN - 1, now=0.0) == ("serial", MIN_TRIAL_RUN - 1, True)
     assert plan(timed(1.0, 0.4), 5, now=100 * RETRY_SECONDS) == ("parallel", 5, True)
