@@ -167,9 +167,11 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         if self.nlist.stale(s.positions, s.box, s.tilt):
             self._rebuild()
 
-    def _kernel_args(self, parallel: bool | None = None):
+    def _kernel_args(self, parallel: bool | None = None, in_place: bool = False):
         """The arguments the integrator kernels share (engine/arrays.py documents them);
-        ``parallel`` False gives the serial kernels' (default: parallel when possible)."""
+        ``parallel`` False gives the serial kernels' (default: parallel when possible);
+        ``in_place``: the MD kernel's parallel steps on the arrays as they are, without the
+        copy into cell order (integrate._md_run)."""
         s, nl = self.state, self.nlist
         if parallel is None:
             parallel = self.parallel
@@ -179,7 +181,7 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         vlist = VerletArrays(nl.row_start, nl.nbr, nl.shift, self.spring, nl.x0, nl.box0,
                              nl.reach, nl.skin)
         if parallel and self.parallel:
-            work = (True, self._inc_start, self._inc_entries, self._pair_f)
+            work = (not in_place, self._inc_start, self._inc_entries, self._pair_f)
         else:
             work = (False, None, None, None)
         return (particles, vlist, self._cell_array(), self._law_array, self.law.frictional,
@@ -306,9 +308,8 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         target = min(nsteps, ENERGY_CHECK_EVERY)
         while True:
             parallel, cap, timed = self._plan(times, target - done)
-            args = self._kernel_args(parallel)
-            if parallel and self.resort:  # kept in spatial order: no copy into cell order
-                args = args[:6] + (False,) + args[7:]
+            # a run that keeps the disks in spatial order (resort) needs no copy into cell order
+            args = self._kernel_args(parallel, in_place=self.resort)
             t0 = time.perf_counter()
             status, k = self._md_kernel(min(cap, target - done), dt, background_damping, *args)
             self._record(times, parallel, time.perf_counter() - t0, k, timed)
