@@ -9,18 +9,19 @@ of the parallel kernels is kept short, since on a busy machine every step of it 
 1. a timed block of serial steps (about 1/64 of the run, 8 to 50 steps);
 2. one untimed parallel step (it wakes the threads and, the first time in the process, loads
    or compiles the kernels), then two timed calls of PROBE_SHORT and PROBE_LONG steps: the
-   parallel time per step is their difference over the difference of their steps, since every
-   call of the parallel kernels first copies the state into cell order (once per list build in
-   a real run, but as long as several steps in a probe);
+   parallel time per step is their difference over the difference of their steps, free of
+   what every call costs once (the copy into cell order when the run does not keep the disks
+   in spatial order itself: once per list build in a real run, but several steps in a probe);
 3. the rest on the faster, the parallel kernels only if faster by GAIN. Every later call is
    timed too, so a kernel that slows down is left.
 
 The times are kept per (kernel kind, disks, threads) for the process; the kernel not in use is
 tried again once its time is older than RETRY_SECONDS, since the load of a shared machine
-changes. Every timed step is a step of the run (nothing is timed on copies). A run shorter than MIN_TRIAL_RUN steps takes the faster
-kernel known, or the serial one when none is known: a trial on a machine where the parallel
-kernels are 6x slower costs (PRIME_STEPS + PROBE_SHORT + PROBE_LONG) x 5 serial steps, under a
-tenth of the shortest run that tries.
+changes. Every timed step is a step of the run (nothing is timed on copies). A run shorter
+than MIN_TRIAL_RUN steps takes the faster kernel known, or the serial one when none is known,
+unless a trial has begun: a trial on a machine where the parallel kernels are 6x slower costs
+(PRIME_STEPS + PROBE_SHORT + PROBE_LONG) x 5 serial steps, under a tenth of the shortest run
+that starts one.
 """
 
 from __future__ import annotations
@@ -123,6 +124,7 @@ def plan(times: KernelTimes, remaining: int,
         if times.probe == 0:
             return "parallel", PRIME_STEPS, False
         return "parallel", PROBE_SHORT if times.probe == 1 else PROBE_LONG, True
+    times.trial = False  # both times fresh: no trial open (also after a serial retrial)
     return times.faster(), remaining, True
 
 

@@ -57,7 +57,7 @@ def _use_kernel_cache() -> str | None:
 
 KERNEL_CACHE = _use_kernel_cache()
 
-# cache=True: compiled kernels are stored next to the sources, so later processes skip compilation.
+# cache=True: compiled kernels are stored (in KERNEL_CACHE), so later processes skip compilation.
 # fastmath stays off: reproducible IEEE arithmetic matters more to us than a few percent.
 # error_model="numpy": a float division by zero gives inf or nan (caught as non-finite) instead
 # of a check and a branch at every division in the pair loop.
