@@ -1,9 +1,11 @@
 """The MD benchmark of two source trees, interleaved in one run so that both see the same load.
 
     python bench/ab_md.py OLD_TREE NEW_TREE [--rounds 5] [--n 3000] [--steps 20000] [--threads 1]
+                          [--kernels auto|parallel] [--resort off|on|auto]
 
 Each round runs, in a fresh interpreter per tree, velocity Verlet on the `granmod bench md`
-system and reports wall and CPU time per particle-step (CPU time is the robust one on a busy
+system (N >= 10,000: tiles of it, as `granmod bench scale` makes them; `--resort on` relabels the
+disks along space first and keeps them so, `--kernels parallel` forces the threads) and reports wall and CPU time per particle-step (CPU time is the robust one on a busy
 machine: it does not count the time the process waited for a core). Prints the medians and the
 ratios NEW / OLD.
 """
@@ -20,14 +22,17 @@ import sys
 RUN = r"""
 import json, sys, time
 try:
-    from granular_cli.bench.md import LAW, SKIN, md_dt, prepare_packing
+    from granular_cli.bench.md import LAW, SKIN, md_dt, prepare_packing, large_packing
 except ImportError:  # trees from before the bench package
-    from granular_cli.benchmarks import LAW, SKIN, md_dt, prepare_packing
+    from granular_cli.benchmarks import LAW, SKIN, md_dt, prepare_packing, large_packing
 from granular_cli.simulation import Simulation
 n, steps, threads = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
-state = prepare_packing(n, seed=0)
-Simulation(state.copy(), LAW, skin=SKIN, threads=threads).run_md(20, md_dt(state))  # compile/load
-sim = Simulation(state.copy(), LAW, skin=SKIN, threads=threads)
+opts = dict(kernels=sys.argv[4], resort={"on": True, "off": False}.get(sys.argv[5], sys.argv[5]))
+state = prepare_packing(n, seed=0) if n < 10000 else large_packing(n, seed=0)
+n = state.n
+Simulation(state.copy(), LAW, skin=SKIN, threads=threads, **opts).run_md(20, md_dt(state))  # compile
+sim = Simulation(state.copy(), LAW, skin=SKIN, threads=threads, **opts)
+sim.run_md(1, md_dt(state))  # the first relabelling along space (resort), not timed
 w0, c0 = time.perf_counter(), time.process_time()
 sim.run_md(steps, md_dt(state))
 w1, c1 = time.perf_counter(), time.process_time()
@@ -37,7 +42,8 @@ print(json.dumps({"wall_ns": 1e9 * (w1 - w0) / (n * steps), "cpu_ns": 1e9 * (c1 
 
 def run(tree: str, args) -> dict:
     env = dict(os.environ, PYTHONPATH=tree)
-    out = subprocess.run([sys.executable, "-c", RUN, str(args.n), str(args.steps), str(args.threads)],
+    out = subprocess.run([sys.executable, "-c", RUN, str(args.n), str(args.steps), str(args.threads),
+                          args.kernels, args.resort],
                          env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -50,6 +56,8 @@ def main():
     ap.add_argument("--n", type=int, default=3000)
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--kernels", default="auto", choices=("auto", "parallel"))
+    ap.add_argument("--resort", default="off", choices=("off", "on", "auto"))
     args = ap.parse_args()
     results = {"old": [], "new": []}
     for k in range(args.rounds):

@@ -170,8 +170,8 @@ class Simulation(CellMaps, Readout, SpatialOrder):
     def _kernel_args(self, parallel: bool | None = None, in_place: bool = False):
         """The arguments the integrator kernels share (engine/arrays.py documents them);
         ``parallel`` False gives the serial kernels' (default: parallel when possible);
-        ``in_place``: the MD kernel's parallel steps on the arrays as they are, without the
-        copy into cell order (integrate._md_run)."""
+        ``in_place``: the MD kernel's parallel steps on the arrays as they are, in one band per
+        thread, without the copy into cell order (integrate._md_run)."""
         s, nl = self.state, self.nlist
         if parallel is None:
             parallel = self.parallel
@@ -181,9 +181,10 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         vlist = VerletArrays(nl.row_start, nl.nbr, nl.shift, self.spring, nl.x0, nl.box0,
                              nl.reach, nl.skin)
         if parallel and self.parallel:
-            work = (not in_place, self._inc_start, self._inc_entries, self._pair_f)
+            bands = min(self.threads, numba.config.NUMBA_NUM_THREADS)
+            work = (bands if in_place else cfg.PARALLEL_COPY, self._inc_start, self._inc_entries, self._pair_f)
         else:
-            work = (False, None, None, None)
+            work = (0, None, None, None)
         return (particles, vlist, self._cell_array(), self._law_array, self.law.frictional,
                 self.law.damped) + work + (self.flags,)
 

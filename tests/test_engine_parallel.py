@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
+from granular_cli.engine import _config as cfg
+from granular_cli.engine.forces import _bands
 from granular_cli.simulation import PARALLEL_MIN_PARTICLES, Simulation
-from granular_cli.packing import random_packing
+from granular_cli.packing import random_packing, spatial_order
 from granular_cli.state import ContactLaw
 from naive import engine_springs, random_springs, with_history
 
@@ -72,3 +74,69 @@ def test_fire_relaxation_is_bitwise_the_same_on_one_and_two_threads():
         sim.set_strain(-0.001, 0.0)
     assert serial.relax(ftol=1e-6, max_iter=3000) == parallel.relax(ftol=1e-6, max_iter=3000)
     assert np.array_equal(serial.state.positions, parallel.state.positions)
+
+
+# -- MD on bands of a spatially ordered list (integrate.py): the border pairs first ---------------
+
+def _banded_run(sim, bands, steps, dt):
+    """``steps`` velocity-Verlet steps with the MD kernel itself on ``bands`` bands (0: serial),
+    through the list rebuilds; returns the rebuilds."""
+    rebuilds, done = 0, 0
+    while done < steps:
+        args = list(sim._kernel_args(bands > 0, in_place=True))
+        if bands > 0:
+            args[6] = bands  # the kernels' ``parallel``: this many bands
+        status, k = sim._md_kernel(steps - done, dt, 0.05, *args)
+        done += k
+        if status != cfg.STATUS_DONE:
+            assert status == cfg.STATUS_REBUILD
+            sim._rebuild()
+            rebuilds += 1
+    return rebuilds
+
+
+@pytest.mark.parametrize("law", [LAW, ContactLaw(kn=1.0, kt=0.5, mu=0.5),
+                                 ContactLaw(kn=1.0, kt=0.5, mu=0.3, name="hertz_mindlin",
+                                            gamma_n=0.1, gamma_t=0.05)],
+                         ids=["damped", "undamped", "hertz"])
+def test_md_on_bands_is_bitwise_the_serial_run_for_any_band_count(law):
+    state = spatial_order(random_packing(PARALLEL_MIN_PARTICLES, 0.88, seed=5))
+    rng = np.random.default_rng(6)
+    with_history(state, random_springs(state, law, rng))
+    state.velocities[:] = rng.normal(0.0, 0.05, (state.n, 2))
+    state.angular_velocities[:] = rng.normal(0.0, 0.05, state.n)
+    runs = {}
+    for bands in (0, 1, 2, 3, 7):
+        sim = Simulation(state.copy(), law, threads=2, kernels="parallel")
+        if bands and not sim.parallel:
+            pytest.skip("one core only")
+        runs[bands] = (sim, _banded_run(sim, bands, 120, 0.02))
+    serial, rebuilds = runs.pop(0)
+    assert rebuilds >= 2
+    for bands, (sim, r) in runs.items():
+        assert r == rebuilds, bands
+        assert_identical(serial, sim)
+    # the bands had pairs across their borders, evaluated apart
+    nl = serial.nlist
+    bounds, band_p, band_i, q_start, in_k, in_q, u_start = _bands(nl.row_start, nl.nbr, 7)
+    assert 0 < len(band_p) < 0.2 * len(nl.nbr)
+
+
+def test_bands_list_exactly_the_entries_beyond_their_band():
+    state = spatial_order(random_packing(3000, 0.88, seed=7))
+    sim = Simulation(state, LAW)
+    row_start, nbr = sim.nlist.row_start, sim.nlist.nbr
+    bounds, band_p, band_i, q_start, in_k, in_q, u_start = _bands(row_start, nbr, 3)
+    assert bounds[0] == 0 and bounds[-1] == state.n and np.all(np.diff(bounds) > 0)
+    rows = np.repeat(np.arange(state.n), np.diff(row_start))
+    band_of = np.searchsorted(bounds, np.arange(state.n), side="right") - 1
+    beyond = np.flatnonzero(band_of[nbr] > band_of[rows])
+    assert np.array_equal(band_p, beyond) and np.array_equal(band_i, rows[beyond])
+    assert np.array_equal(q_start, np.searchsorted(beyond, row_start[bounds]))
+    # by the particle they end on, then entry: each band's incoming ones in order
+    assert np.array_equal(in_k, nbr[band_p[in_q]].astype(np.int64))
+    assert np.all(np.diff(in_k * len(nbr) + band_p[in_q]) > 0)
+    assert np.array_equal(u_start, np.searchsorted(in_k, bounds))
+    # about equal numbers of entries per band
+    per_band = np.diff(row_start[bounds])
+    assert per_band.max() - per_band.min() <= 2 * np.diff(row_start).max()

@@ -66,6 +66,9 @@ JIT_PARALLEL = dict(JIT, parallel=True)
 
 # Number of chunks the parallel per-particle passes are cut into (many more than threads).
 PARALLEL_CHUNKS = 64
+# The kernels' ``parallel`` argument: 0 serial, this value the parallel kernels on copies in cell
+# order, k > 0 (MD only; FIRE takes any nonzero as parallel) k bands of the arrays as they are.
+PARALLEL_COPY = -1
 
 # Named places in the small arrays the integrators keep between calls (module-level integers are
 # compile-time constants for numba, so the names cost nothing).

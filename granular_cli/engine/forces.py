@@ -94,6 +94,163 @@ def _pair_meff(mass, row_start, nbr, damped):
     return meff
 
 
+@njit(inline="always", **JIT)
+def _kick(u, a, h, damping):
+    """One half kick ``u += h (a - damping u)`` of a velocity component with acceleration a."""
+    return u + h * (a - damping * u)
+
+
+@njit(inline="always", **JIT)
+def _advance_one(vx, vy, wi, ax, ay, alpha, h, damping, closing, drift, frictional):
+    """Velocity Verlet's kicks of one particle: (vx, vy, w, vx + vy after the closing kick)."""
+    fin = 0.0
+    if closing:
+        vx = _kick(vx, ax, h, damping)
+        vy = _kick(vy, ay, h, damping)
+        fin = vx + vy
+        if frictional:
+            wi = _kick(wi, alpha, h, damping)
+    if drift:
+        vx = _kick(vx, ax, h, damping)
+        vy = _kick(vy, ay, h, damping)
+        if frictional:
+            wi = _kick(wi, alpha, h, damping)
+    return vx, vy, wi, fin
+
+
+@njit(**JIT)
+def _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c, kn, kt,
+          mu, gamma_n, gamma_t, frictional, damped, force, torque, evaluate, closing, drift,
+          mass, inertia, x0, lam_x, lam_y, lam_xy, dt, damping, band_f, q_lo, in_k, in_q, u_lo,
+          u_hi):
+    """The rows ``lo:hi`` of the list in one pass: the forces of their particles (if
+    ``evaluate``) and, as soon as a particle's force is complete, velocity Verlet's kicks and
+    drift of it (``closing``, ``drift``: integrate.py). Returns (touching pairs, sum of |f_n|,
+    sum of the closing-kicked velocities, largest squared displacement ``|x - M x0|^2``, ``M =
+    [[lam_x, lam_xy], [0, lam_y]]``).
+
+    Every partner follows its row (``j >= i``), so a particle's force is complete after its own
+    row, and nothing of it is read by a later row: it can move at once. Its sums are the
+    scattered pairs in ascending entry order, kept in registers along its own row.
+
+    A band (``lo:hi`` a thread's share of a spatially ordered list, integrate.py) does not
+    evaluate its entries to partners beyond ``hi``: those were evaluated before, into
+    ``band_f [q] = (fx, fy, f_t)`` (``_band_forces``); this band's start at ``q = q_lo`` in
+    entry order, and ``in_k[u], in_q[u]`` for ``u_lo <= u < u_hi`` are the ones from earlier
+    bands that end on its particles (by particle, then entry). Those come first in their sums,
+    as their entries do, so a band gives bitwise the serial sums. ``lo, hi = 0, n`` is the whole
+    list (nothing lies beyond it).
+    """
+    lx, ly, xy = box[0], box[1], box[2]
+    h = 0.5 * dt
+    if evaluate:
+        for k in range(lo, hi):
+            force[k, 0] = 0.0
+            force[k, 1] = 0.0
+            torque[k] = 0.0
+        for u in range(u_lo, u_hi):
+            k, q = in_k[u], in_q[u]
+            force[k, 0] -= band_f[q, 0]
+            force[k, 1] -= band_f[q, 1]
+            if frictional:
+                torque[k] += radii[k] * band_f[q, 2]
+    q = q_lo
+    ncontact = 0
+    fn_sum = 0.0
+    finite = 0.0
+    d2max = 0.0
+    for i in range(lo, hi):
+        fxi, fyi, ti = force[i, 0], force[i, 1], torque[i]
+        if evaluate:
+            xi, yi, ai = x[i, 0], x[i, 1], radii[i]
+            vxi = vyi = rwi = dxi = dyi = rthi = 0.0
+            if damped:
+                vxi, vyi = v[i, 0], v[i, 1]
+                if frictional:
+                    rwi = ai * w[i]
+            if frictional:
+                dxi, dyi = c * du[i, 0], c * du[i, 1]
+                rthi = ai * (c * dth[i])
+            row_fn = 0.0
+            for p in range(np.uint64(row_start[i]), np.uint64(row_start[i + 1])):
+                j = nbr[p]
+                if j >= hi:  # evaluated before the bands (band_f)
+                    fxi += band_f[q, 0]
+                    fyi += band_f[q, 1]
+                    if frictional:
+                        ti += ai * band_f[q, 2]
+                    q += 1
+                    continue
+                dx = x[j, 0] + shift[p, 0] * lx + shift[p, 1] * xy - xi
+                dy = x[j, 1] + shift[p, 1] * ly - yi
+                aj = radii[j]
+                rs = ai + aj
+                r2 = dx * dx + dy * dy
+                if r2 >= rs * rs:
+                    if frictional:
+                        spring[p] = 0.0
+                    continue
+                m_eff = dvx = dvy = rwj = 0.0
+                if damped:
+                    m_eff = meff[p]
+                    dvx = v[j, 0] - vxi
+                    dvy = v[j, 1] - vyi
+                    if frictional:
+                        rwj = aj * w[j]
+                dux = duy = rthj = s0 = 0.0
+                if frictional:
+                    dux = c * du[j, 0] - dxi
+                    duy = c * du[j, 1] - dyi
+                    rthj = aj * (c * dth[j])
+                    s0 = spring[p]
+                fx, fy, ft, fn, s = _pair_force(dx, dy, r2, rs, ai, aj, m_eff, dvx, dvy, rwi,
+                                                rwj, dux, duy, rthi, rthj, s0, kn, kt, mu,
+                                                gamma_n, gamma_t, frictional, damped)
+                ncontact += 1
+                row_fn += abs(fn)
+                fxi += fx
+                fyi += fy
+                if frictional:
+                    spring[p] = s
+                    ti += ai * ft
+                if j == i:  # a disk touching its own image (tiny boxes): both ends are i
+                    fxi -= fx
+                    fyi -= fy
+                    if frictional:
+                        ti += aj * ft
+                else:
+                    force[j, 0] -= fx
+                    force[j, 1] -= fy
+                    if frictional:
+                        torque[j] += aj * ft
+            force[i, 0] = fxi
+            force[i, 1] = fyi
+            torque[i] = ti
+            fn_sum += row_fn
+        if closing or drift:
+            m = mass[i]
+            vx, vy, wi, fin = _advance_one(v[i, 0], v[i, 1], w[i] if frictional else 0.0,
+                                           fxi / m, fyi / m,
+                                           ti / inertia[i] if frictional else 0.0, h, damping,
+                                           closing, drift, frictional)
+            finite += fin
+            v[i, 0] = vx
+            v[i, 1] = vy
+            if frictional:
+                w[i] = wi
+            if drift:
+                xx = x[i, 0] + dt * vx
+                yy = x[i, 1] + dt * vy
+                x[i, 0] = xx
+                x[i, 1] = yy
+                ex = xx - (lam_x * x0[i, 0] + lam_xy * x0[i, 1])
+                ey = yy - lam_y * x0[i, 1]
+                d2 = ex * ex + ey * ey
+                if d2 > d2max:
+                    d2max = d2
+    return ncontact, fn_sum, finite, d2max
+
+
 @njit(**JIT)
 def _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
                    kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque):
@@ -101,77 +258,16 @@ def _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
 
     ``meff [m]`` holds the reduced masses of the list entries (``_pair_meff``; read only when
     ``damped``). Returns (number of touching pairs, sum of |f_n|); the sum is taken row by row,
-    then over rows, in the same order as the parallel kernel. Particle ``i``'s own sums are kept
-    in registers along its row: the same additions, in the same order, as scattering each pair.
+    then over rows, in the same order as the parallel kernel. The pass is ``_rows`` over the
+    whole list without moving anything.
     """
-    n = x.shape[0]
-    lx, ly, xy = box[0], box[1], box[2]
-    for i in range(n):
-        force[i, 0] = 0.0
-        force[i, 1] = 0.0
-        torque[i] = 0.0
-    ncontact = 0
-    fn_sum = 0.0
-    for i in range(n):
-        xi, yi, ai = x[i, 0], x[i, 1], radii[i]
-        vxi = vyi = rwi = dxi = dyi = rthi = 0.0
-        if damped:
-            vxi, vyi = v[i, 0], v[i, 1]
-            if frictional:
-                rwi = ai * w[i]
-        if frictional:
-            dxi, dyi = c * du[i, 0], c * du[i, 1]
-            rthi = ai * (c * dth[i])
-        fxi, fyi, ti = force[i, 0], force[i, 1], torque[i]
-        row_fn = 0.0
-        for p in range(np.uint64(row_start[i]), np.uint64(row_start[i + 1])):
-            j = nbr[p]
-            dx = x[j, 0] + shift[p, 0] * lx + shift[p, 1] * xy - xi
-            dy = x[j, 1] + shift[p, 1] * ly - yi
-            aj = radii[j]
-            rs = ai + aj
-            r2 = dx * dx + dy * dy
-            if r2 >= rs * rs:
-                if frictional:
-                    spring[p] = 0.0
-                continue
-            m_eff = dvx = dvy = rwj = 0.0
-            if damped:
-                m_eff = meff[p]
-                dvx = v[j, 0] - vxi
-                dvy = v[j, 1] - vyi
-                if frictional:
-                    rwj = aj * w[j]
-            dux = duy = rthj = s0 = 0.0
-            if frictional:
-                dux = c * du[j, 0] - dxi
-                duy = c * du[j, 1] - dyi
-                rthj = aj * (c * dth[j])
-                s0 = spring[p]
-            fx, fy, ft, fn, s = _pair_force(dx, dy, r2, rs, ai, aj, m_eff, dvx, dvy, rwi, rwj,
-                                            dux, duy, rthi, rthj, s0, kn, kt, mu, gamma_n,
-                                            gamma_t, frictional, damped)
-            ncontact += 1
-            row_fn += abs(fn)
-            fxi += fx
-            fyi += fy
-            if frictional:
-                spring[p] = s
-                ti += ai * ft
-            if j == i:  # a disk touching its own image (tiny boxes): both ends are i
-                fxi -= fx
-                fyi -= fy
-                if frictional:
-                    ti += aj * ft
-            else:
-                force[j, 0] -= fx
-                force[j, 1] -= fy
-                if frictional:
-                    torque[j] += aj * ft
-        force[i, 0] = fxi
-        force[i, 1] = fyi
-        torque[i] = ti
-        fn_sum += row_fn
+    no_band = np.empty((0, 3))
+    no_index = np.empty(0, np.int64)
+    ncontact, fn_sum, _, _ = _rows(0, x.shape[0], x, v, w, radii, meff, box, row_start, nbr,
+                                   shift, spring, du, dth, c, kn, kt, mu, gamma_n, gamma_t,
+                                   frictional, damped, force, torque, True, False, False, radii,
+                                   radii, x, 1.0, 1.0, 0.0, 0.0, 0.0, no_band, 0, no_index,
+                                   no_index, 0, 0)
     return ncontact, fn_sum
 
 
@@ -207,6 +303,100 @@ def _incidence(row_start, nbr, n):
                 q -= 1
             entries[q + 1] = e
     return start, entries
+
+
+@njit(**JIT)
+def _bands(row_start, nbr, nband):
+    """The rows cut into ``nband`` bands of about equal numbers of entries, for ``_rows`` on
+    threads: ``bounds [nband + 1]``; the entries reaching beyond their band, ascending (``band_p
+    [c]``, their rows ``band_i [c]``, each band's first ``q_start [nband + 1]``); the same by
+    the particle they end on, then entry (``in_k [c]``, ``in_q [c]`` indices into ``band_p``,
+    each band's first ``u_start [nband + 1]``). On a spatially ordered list only the pairs
+    across the bands' borders reach beyond."""
+    n = row_start.shape[0] - 1
+    m = nbr.shape[0]
+    bounds = np.full(nband + 1, n, np.int64)
+    bounds[0] = 0
+    t = 1
+    for i in range(n + 1):
+        while t < nband and row_start[i] * nband >= t * m:
+            bounds[t] = i
+            t += 1
+    q_start = np.zeros(nband + 1, np.int64)
+    band_p = np.empty(0, np.int64)
+    band_i = np.empty(0, np.int64)
+    for sweep in range(2):
+        c = 0
+        for t in range(nband):
+            q_start[t] = c
+            hi = bounds[t + 1]
+            for i in range(bounds[t], hi):
+                for p in range(row_start[i], row_start[i + 1]):
+                    if nbr[p] >= hi:
+                        if sweep == 1:
+                            band_p[c] = p
+                            band_i[c] = i
+                        c += 1
+        q_start[nband] = c
+        if sweep == 0:
+            band_p = np.empty(c, np.int64)
+            band_i = np.empty(c, np.int64)
+    key = np.empty(band_p.shape[0], np.int64)
+    for q in range(band_p.shape[0]):
+        key[q] = np.int64(nbr[band_p[q]]) * (m + 1) + band_p[q]
+    in_q = np.argsort(key)
+    in_k = np.empty(in_q.shape[0], np.int64)
+    for u in range(in_q.shape[0]):
+        in_k[u] = nbr[band_p[in_q[u]]]
+    u_start = np.searchsorted(in_k, bounds)
+    return bounds, band_p, band_i, q_start, in_k, in_q, u_start
+
+
+@njit(**JIT)
+def _band_forces(band_p, band_i, x, v, w, radii, meff, box, nbr, shift, spring, du, dth, c, kn,
+                 kt, mu, gamma_n, gamma_t, frictional, damped, band_f):
+    """The entries ``band_p`` (rows ``band_i``) as ``_rows`` evaluates them: (fx, fy, f_t) on
+    the row's particle into ``band_f`` (zeros if not touching: adding them changes no sum),
+    springs advanced. Serial: they are few (the bands' borders)."""
+    lx, ly, xy = box[0], box[1], box[2]
+    for q in range(band_p.shape[0]):
+        p, i = band_p[q], band_i[q]
+        j = nbr[p]
+        xi, yi, ai, aj = x[i, 0], x[i, 1], radii[i], radii[j]
+        dx = x[j, 0] + shift[p, 0] * lx + shift[p, 1] * xy - xi
+        dy = x[j, 1] + shift[p, 1] * ly - yi
+        rs = ai + aj
+        r2 = dx * dx + dy * dy
+        band_f[q, 0] = 0.0
+        band_f[q, 1] = 0.0
+        band_f[q, 2] = 0.0
+        if r2 >= rs * rs:
+            if frictional:
+                spring[p] = 0.0
+            continue
+        m_eff = dvx = dvy = rwi = rwj = 0.0
+        if damped:
+            m_eff = meff[p]
+            dvx = v[j, 0] - v[i, 0]
+            dvy = v[j, 1] - v[i, 1]
+            if frictional:
+                rwi = ai * w[i]
+                rwj = aj * w[j]
+        dux = duy = rthi = rthj = s0 = 0.0
+        if frictional:
+            dux = c * du[j, 0] - c * du[i, 0]
+            duy = c * du[j, 1] - c * du[i, 1]
+            rthi = ai * (c * dth[i])
+            rthj = aj * (c * dth[j])
+            s0 = spring[p]
+        fx, fy, ft, fn, s = _pair_force(dx, dy, r2, rs, ai, aj, m_eff, dvx, dvy, rwi, rwj, dux,
+                                        duy, rthi, rthj, s0, kn, kt, mu, gamma_n, gamma_t,
+                                        frictional, damped)
+        if frictional:
+            spring[p] = s
+        band_f[q, 0] = fx
+        band_f[q, 1] = fy
+        band_f[q, 2] = ft
 
 
 @njit(**JIT_PARALLEL)

@@ -14,98 +14,54 @@ Each loop iteration, written out once (``flags[FLAG_HALF_KICK]``: a half kick is
 
 Rotations (and the slip ``dtheta``) are integrated only when the contact law is frictional.
 
-How velocity Verlet does it, with the same arithmetic: the closing half kick of a step, the
-opening half kick of the next and the drift are one pass over the particles, with ``F/m`` and
-``T/I`` computed once for both kicks (in a loop of their own, which the compiler vectorises),
-and the largest displacement since the list build is taken in the same pass. Within a call the
-slips are ``dt v``, read from the velocities (the force kernels take ``c = dt``); ``disp`` is
-written only when the kernel returns with forces pending. The reduced masses of the list
-entries are computed once per call. A non-finite velocity stops the run at the end of the pass
-in which it appeared.
+How velocity Verlet does it, with the same arithmetic: the half list has every partner after
+its row (``j >= i``), so a particle's force is complete once its own row is done and no later
+row reads it. The force evaluation, the closing half kick of a step, the opening half kick of
+the next and the drift are therefore one pass over the rows (``forces._rows``): each particle
+is kicked and moved right after its row, and the largest displacement since the list build is
+taken on the way. Within a call the slips are ``dt v``, read from the velocities (the force
+kernels take ``c = dt``); ``disp`` is written only when the kernel returns with forces pending.
+The reduced masses of the list entries are computed once per call. A non-finite velocity stops
+the run at the end of the pass in which it appeared.
 
-With ``parallel``  the kernel first copies the state and the list into
-cell order, so that each thread works on a band of space; the pairs are evaluated in parallel
-into per-pair buffers and the per-particle gather of their forces (in the canonical pair order,
-hence bitwise the serial sums) is fused with the kicks and the drift. The copies go back when
-the kernel returns, once per list build.
+On threads (``parallel``, engine/_config.py's ``PARALLEL_*``), when the caller keeps the disks
+in spatial order: the rows are cut into one band per thread (``forces._bands``); the few pairs
+across the bands' borders are evaluated first, serially, and each band then runs that same
+pass on its rows, adding them where their entries fall. Every sum keeps the serial order, so
+the trajectory is bitwise the serial one. Otherwise the kernel copies the state and the list
+into cell order, evaluates the pairs in parallel into per-pair buffers and sums them per
+particle in the canonical pair order (bitwise the serial sums again), fused with the kicks and
+the drift; the copies go back when the kernel returns, once per list build.
 """
 
 import numba
 import numpy as np
 
-from ._config import (FLAG_FORCES_CURRENT, FLAG_HALF_KICK, JIT, JIT_PARALLEL,
-                      LAW_GAMMA_N, LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, PARALLEL_CHUNKS, STATUS_DONE,
-                      STATUS_NONFINITE, STATUS_REBUILD, njit)
-from .forces import _forces_serial, _pair_forces_parallel, _pair_meff
+from ._config import (FLAG_FORCES_CURRENT, FLAG_HALF_KICK, JIT, JIT_PARALLEL, LAW_GAMMA_N,
+                      LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, PARALLEL_CHUNKS, PARALLEL_COPY,
+                      STATUS_DONE, STATUS_NONFINITE, STATUS_REBUILD, njit)
+from .forces import (_advance_one, _band_forces, _bands, _pair_forces_parallel, _pair_meff,
+                     _rows)
 from .neighbors import _cell_order, _storage_list, affine_map
 
 
-@njit(inline="always", **JIT)
-def _kick(u, a, h, damping):
-    """One half kick ``u += h (a - damping u)`` of a velocity component with acceleration a."""
-    return u + h * (a - damping * u)
-
-
-@njit(inline="always", **JIT)
-def _advance_one(vx, vy, wi, ax, ay, alpha, h, damping, closing, drift, frictional):
-    """The kicks of one particle: (vx, vy, w, vx + vy after the closing kick)."""
-    fin = 0.0
-    if closing:
-        vx = _kick(vx, ax, h, damping)
-        vy = _kick(vy, ay, h, damping)
-        fin = vx + vy
-        if frictional:
-            wi = _kick(wi, alpha, h, damping)
-    if drift:
-        vx = _kick(vx, ax, h, damping)
-        vy = _kick(vy, ay, h, damping)
-        if frictional:
-            wi = _kick(wi, alpha, h, damping)
-    return vx, vy, wi, fin
-
-
-@njit(**JIT)
-def _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x, lam_y, lam_xy, dt,
-                    damping, closing, drift, frictional, acc, alpha):
-    """Closing half kick (if ``closing``), then opening half kick and drift (if ``drift``).
-
-    ``acc [n, 2]`` and ``alpha [n]`` are work arrays. Returns (sum of the closing-kicked
-    velocities, for the finiteness check; largest squared displacement ``|x - M x0|^2`` with
-    ``M = [[lam_x, lam_xy], [0, lam_y]]`` the cell's map since the list build).
-    """
-    n = x.shape[0]
-    h = 0.5 * dt
-    f1 = force.reshape(2 * n)
-    a1 = acc.reshape(2 * n)
-    for i in range(n):
-        m = mass[i]
-        a1[2 * i] = f1[2 * i] / m
-        a1[2 * i + 1] = f1[2 * i + 1] / m
-    if frictional:
-        for i in range(n):
-            alpha[i] = torque[i] / inertia[i]
-    finite = 0.0
-    d2max = 0.0
-    for i in range(n):
-        vx, vy, wi, fin = _advance_one(v[i, 0], v[i, 1], w[i] if frictional else 0.0, a1[2 * i],
-                                       a1[2 * i + 1], alpha[i] if frictional else 0.0, h,
-                                       damping, closing, drift, frictional)
-        finite += fin
-        v[i, 0] = vx
-        v[i, 1] = vy
-        if frictional:
-            w[i] = wi
-        if drift:
-            xx = x[i, 0] + dt * vx
-            yy = x[i, 1] + dt * vy
-            x[i, 0] = xx
-            x[i, 1] = yy
-            ex = xx - (lam_x * x0[i, 0] + lam_xy * x0[i, 1])
-            ey = yy - lam_y * x0[i, 1]
-            d2 = ex * ex + ey * ey
-            if d2 > d2max:
-                d2max = d2
-    return finite, d2max
+@njit(**JIT_PARALLEL)
+def _band_steps(bounds, q_start, u_start, x, v, w, radii, meff, box, row_start, nbr, shift,
+                spring, du, dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force,
+                torque, evaluate, closing, drift, mass, inertia, x0, lam_x, lam_y, lam_xy, dt,
+                damping, band_f, in_k, in_q, band_out):
+    """``_rows`` on each band (forces._bands) in parallel, one band per thread; ``band_out
+    [b, 2]`` receives each band's (finite sum, largest squared displacement). The entries across
+    the bands' borders must be in ``band_f`` already (forces._band_forces)."""
+    for b in numba.prange(bounds.shape[0] - 1):
+        _, _, finite, d2max = _rows(bounds[b], bounds[b + 1], x, v, w, radii, meff, box,
+                                    row_start, nbr, shift, spring, du, dth, c, kn, kt, mu,
+                                    gamma_n, gamma_t, frictional, damped, force, torque,
+                                    evaluate, closing, drift, mass, inertia, x0, lam_x, lam_y,
+                                    lam_xy, dt, damping, band_f, q_start[b], in_k, in_q,
+                                    u_start[b], u_start[b + 1])
+        band_out[b, 0] = finite
+        band_out[b, 1] = d2max
 
 
 @njit(**JIT_PARALLEL)
@@ -178,45 +134,67 @@ def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam
 @njit(**JIT)
 def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii, box,
              row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, lam_xy, affine, skin,
-             meff, law, frictional, damped, inc_start, inc_entries, pair_f, flags):
-    """The steps of ``_md_run``: serially on the state's arrays (``pair_f`` None) or in parallel
-    on copies in storage order (``pair_f`` an array). Which one is decided by the type, so each
-    compiled version holds only its own kernels."""
+             meff, law, frictional, damped, inc_start, inc_entries, pair_f, flags, nband):
+    """The steps of ``_md_run``: serially (``pair_f`` None), or in parallel on ``nband`` bands
+    of the list as it is (``nband > 0``), or in parallel on copies in storage order (``nband``
+    0). Serial or not is decided by the type, so each compiled version holds only its own
+    kernels."""
     n = x.shape[0]
     kn, kt, mu = law[LAW_KN], law[LAW_KT], law[LAW_MU]
     gamma_n, gamma_t = law[LAW_GAMMA_N], law[LAW_GAMMA_T]
     done = 0
-    acc = np.empty((n, 2))
-    alpha = np.empty(n if frictional else 0)
-    # chunks of the parallel pass (a constant: numba.get_num_threads() would make this uncacheable)
+    banded = pair_f is not None and nband > 0
+    copying = pair_f is not None and nband == 0
+    # work arrays of the copying parallel pass, which runs on fixed chunks (a constant:
+    # numba.get_num_threads() would make this uncacheable)
+    acc = np.empty((n if copying else 0, 2))
+    alpha = np.empty(n if copying and frictional else 0)
     chunk_out = np.zeros((PARALLEL_CHUNKS, 2))
     no_counts = np.empty(0, np.int64)
     no_fn = np.empty(0)
+    if banded:
+        bounds, band_p, band_i, q_start, in_k, in_q, u_start = _bands(row_start, nbr, nband)
+    else:
+        bounds, band_p, band_i, q_start = no_counts, no_counts, no_counts, no_counts
+        in_k, in_q, u_start = no_counts, no_counts, no_counts
+    band_f = np.empty((band_p.shape[0], 3))
+    band_out = np.zeros((max(nband, 1), 2))
     first = True
     while True:
         closing = flags[FLAG_HALF_KICK] == 1
         drift = (done + 1 < nsteps) if closing else (done < nsteps)
         evaluated = flags[FLAG_FORCES_CURRENT] == 0
-        if evaluated:
-            # the first evaluation consumes the slips pending from before this call; later ones
-            # follow a drift by dt v
-            du, dth, c = (disp, dtheta, 1.0) if first else (v, w, dt)
-            if pair_f is not None:
+        # the first evaluation consumes the slips pending from before this call; later ones
+        # follow a drift by dt v
+        du, dth, c = (disp, dtheta, 1.0) if first else (v, w, dt)
+        finite = 0.0
+        d2max = 0.0
+        if pair_f is None:
+            if evaluated or closing or drift:
+                _, _, finite, d2max = _rows(0, n, x, v, w, radii, meff, box, row_start, nbr,
+                                            shift, spring, du, dth, c, kn, kt, mu, gamma_n,
+                                            gamma_t, frictional, damped, force, torque,
+                                            evaluated, closing, drift, mass, inertia, x0, lam_x,
+                                            lam_y, lam_xy, dt, background_damping, band_f, 0,
+                                            in_k, in_q, 0, 0)
+        elif banded:
+            if evaluated:
+                _band_forces(band_p, band_i, x, v, w, radii, meff, box, nbr, shift, spring, du,
+                             dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, band_f)
+            if evaluated or closing or drift:
+                _band_steps(bounds, q_start, u_start, x, v, w, radii, meff, box, row_start, nbr,
+                            shift, spring, du, dth, c, kn, kt, mu, gamma_n, gamma_t, frictional,
+                            damped, force, torque, evaluated, closing, drift, mass, inertia, x0,
+                            lam_x, lam_y, lam_xy, dt, background_damping, band_f, in_k, in_q,
+                            band_out)
+                for b in range(band_out.shape[0]):
+                    finite += band_out[b, 0]
+                    d2max = max(d2max, band_out[b, 1])
+        else:
+            if evaluated:
                 _pair_forces_parallel(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
                                       dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped,
                                       pair_f, no_counts, no_fn)
-            else:
-                _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth,
-                               c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque)
-            if first:
-                disp[:, :] = 0.0
-                if frictional:
-                    dtheta[:] = 0.0
-            flags[FLAG_FORCES_CURRENT] = 1
-        first = False
-        finite = 0.0
-        d2max = 0.0
-        if pair_f is not None:
             if evaluated or closing or drift:
                 _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam_y,
                                 lam_xy, dt, background_damping, evaluated, closing, drift,
@@ -224,11 +202,13 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
                 for k in range(chunk_out.shape[0]):
                     finite += chunk_out[k, 0]
                     d2max = max(d2max, chunk_out[k, 1])
-        else:
-            if closing or drift:
-                finite, d2max = _advance_serial(x, v, w, force, torque, mass, inertia, x0, lam_x,
-                                                lam_y, lam_xy, dt, background_damping, closing,
-                                                drift, frictional, acc, alpha)
+        if evaluated:
+            if first:
+                disp[:, :] = 0.0
+                if frictional:
+                    dtheta[:] = 0.0
+            flags[FLAG_FORCES_CURRENT] = 1
+        first = False
         if closing:
             flags[FLAG_HALF_KICK] = 0
             done += 1
@@ -254,11 +234,12 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
     """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done).
 
     ``particles`` (arrays.ParticleArrays) and ``vlist`` (arrays.VerletArrays) are changed in
-    place; ``box`` is the cell ``(Lx, Ly, xy)``; ``background_damping`` is a rate (1/time) on every velocity; ``inc_start``,
-    ``inc_entries`` (forces._incidence) and ``pair_f [m, 3]`` are the parallel work arrays, None
-    for a serial run (then the parallel kernels are never compiled). With them, ``parallel``
-    True copies the state into cell order first (below); False runs the parallel kernels on the
-    arrays as they are, for a caller that keeps the disks in spatial order.
+    place; ``box`` is the cell ``(Lx, Ly, xy)``; ``background_damping`` is a rate (1/time) on
+    every velocity; ``inc_start``, ``inc_entries`` (forces._incidence) and ``pair_f [m, 3]`` are
+    the parallel work arrays, None for a serial run (then the parallel kernels are never
+    compiled). With them, ``parallel == PARALLEL_COPY`` copies the state into cell order first
+    (below); ``parallel = k > 0`` runs ``k`` bands of the arrays as they are, for a caller that
+    keeps the disks in spatial order.
 
     In parallel, the steps run on copies of the state and the list in cell order: each thread
     then works on a band of space, its particles' partners are mostly its own, so the pair pass
@@ -273,7 +254,7 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
     affine = reach * norm
     meff = _pair_meff(mass, row_start, nbr, damped)
     if pair_f is not None:
-        if parallel:
+        if parallel == PARALLEL_COPY:
             # the first evaluation will use up the pending slips
             consumed = flags[FLAG_FORCES_CURRENT] == 0
             order = _cell_order(x, box, reach)
@@ -284,7 +265,7 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
                                     mass[order], inertia[order], radii[order], box, row_s, nbr_s,
                                     shift_s, spring_s, disp[order], dtheta[order], x0[order],
                                     lam_x, lam_y, lam_xy, affine, skin, meff_s, law, frictional,
-                                    damped, inc_start_s, inc_s, pair_f, flags)
+                                    damped, inc_start_s, inc_s, pair_f, flags, 0)
             for q in range(order.shape[0]):
                 i = order[q]
                 x[i, 0], x[i, 1] = xs[q, 0], xs[q, 1]
@@ -308,7 +289,7 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
         return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia,
                         radii, box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y,
                         lam_xy, affine, skin, meff, law, frictional, damped, inc_start,
-                        inc_entries, pair_f, flags)
+                        inc_entries, pair_f, flags, parallel)
     return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii,
                     box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, lam_xy,
-                    affine, skin, meff, law, frictional, damped, None, None, None, flags)
+                    affine, skin, meff, law, frictional, damped, None, None, None, flags, 0)
