@@ -167,11 +167,10 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         if self.nlist.stale(s.positions, s.box, s.tilt):
             self._rebuild()
 
-    def _kernel_args(self, parallel: bool | None = None, in_place: bool = False):
+    def _kernel_args(self, parallel: bool | None = None):
         """The arguments the integrator kernels share (engine/arrays.py documents them);
-        ``parallel`` False gives the serial kernels' (default: parallel when possible);
-        ``in_place``: the MD kernel's parallel steps on the arrays as they are, in one band per
-        thread, without the copy into cell order (integrate._md_run)."""
+        ``parallel`` False gives the serial kernels' (default: parallel when possible), with the
+        kernels' ``parallel`` then 0, else the number of threads."""
         s, nl = self.state, self.nlist
         if parallel is None:
             parallel = self.parallel
@@ -181,8 +180,7 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         vlist = VerletArrays(nl.row_start, nl.nbr, nl.shift, self.spring, nl.x0, nl.box0,
                              nl.reach, nl.skin)
         if parallel and self.parallel:
-            bands = min(self.threads, numba.config.NUMBA_NUM_THREADS)
-            work = (bands if in_place else cfg.PARALLEL_COPY, self._inc_start, self._inc_entries, self._pair_f)
+            work = (min(self.threads, numba.config.NUMBA_NUM_THREADS), self._inc_start, self._inc_entries, self._pair_f)
         else:
             work = (0, None, None, None)
         return (particles, vlist, self._cell_array(), self._law_array, self.law.frictional,
@@ -309,8 +307,7 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         target = min(nsteps, ENERGY_CHECK_EVERY)
         while True:
             parallel, cap, timed = self._plan(times, target - done)
-            # a run that keeps the disks in spatial order (resort) needs no copy into cell order
-            args = self._kernel_args(parallel, in_place=self.resort)
+            args = self._kernel_args(parallel)
             t0 = time.perf_counter()
             status, k = self._md_kernel(min(cap, target - done), dt, background_damping, *args)
             self._record(times, parallel, time.perf_counter() - t0, k, timed)

@@ -83,9 +83,9 @@ def _banded_run(sim, bands, steps, dt):
     through the list rebuilds; returns the rebuilds."""
     rebuilds, done = 0, 0
     while done < steps:
-        args = list(sim._kernel_args(bands > 0, in_place=True))
+        args = list(sim._kernel_args(bands > 0))
         if bands > 0:
-            args[6] = bands  # the kernels' ``parallel``: this many bands
+            args[6] = bands  # the kernels' ``parallel``: this many threads, one band each
         status, k = sim._md_kernel(steps - done, dt, 0.05, *args)
         done += k
         if status != cfg.STATUS_DONE:
@@ -99,14 +99,19 @@ def _banded_run(sim, bands, steps, dt):
                                  ContactLaw(kn=1.0, kt=0.5, mu=0.3, name="hertz_mindlin",
                                             gamma_n=0.1, gamma_t=0.05)],
                          ids=["damped", "undamped", "hertz"])
-def test_md_on_bands_is_bitwise_the_serial_run_for_any_band_count(law):
-    state = spatial_order(random_packing(PARALLEL_MIN_PARTICLES, 0.88, seed=5))
+@pytest.mark.parametrize("order", ["spatial", "random"])
+def test_md_on_bands_is_bitwise_the_serial_run_for_any_band_count(law, order):
+    """Spatially ordered disks run on bands in place; in random order nearly every pair
+    crosses a border, and the kernel copies the state into cell order instead: both bitwise."""
+    state = random_packing(PARALLEL_MIN_PARTICLES, 0.88, seed=5)
+    if order == "spatial":
+        state = spatial_order(state)
     rng = np.random.default_rng(6)
     with_history(state, random_springs(state, law, rng))
     state.velocities[:] = rng.normal(0.0, 0.05, (state.n, 2))
     state.angular_velocities[:] = rng.normal(0.0, 0.05, state.n)
     runs = {}
-    for bands in (0, 1, 2, 3, 7):
+    for bands in (0, 2, 3, 7):
         sim = Simulation(state.copy(), law, threads=2, kernels="parallel")
         if bands and not sim.parallel:
             pytest.skip("one core only")
@@ -116,10 +121,14 @@ def test_md_on_bands_is_bitwise_the_serial_run_for_any_band_count(law):
     for bands, (sim, r) in runs.items():
         assert r == rebuilds, bands
         assert_identical(serial, sim)
-    # the bands had pairs across their borders, evaluated apart
+    # in spatial order the bands had pairs across their borders, evaluated apart; in random
+    # order too many for bands
     nl = serial.nlist
-    bounds, band_p, band_i, q_start, in_k, in_q, u_start = _bands(nl.row_start, nl.nbr, 7)
-    assert 0 < len(band_p) < 0.2 * len(nl.nbr)
+    across = len(_bands(nl.row_start, nl.nbr, 7)[1]) / len(nl.nbr)
+    if order == "spatial":
+        assert 0 < across < cfg.BAND_BORDER_MAX
+    else:
+        assert across > cfg.BAND_BORDER_MAX
 
 
 def test_bands_list_exactly_the_entries_beyond_their_band():

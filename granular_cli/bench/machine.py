@@ -75,3 +75,39 @@ def busy_core(on: bool = True):
     finally:
         proc.kill()
         proc.wait()
+
+
+def _chains_kernel(chains: int):
+    """A prange over threads, each running ``chains`` independent multiply-add chains on
+    scalars (generated source), so nothing touches memory and nothing synchronises."""
+    import numba
+
+    lines = ["def chains_kernel(nt, iters, out):", " for t in numba.prange(nt):"]
+    lines += [f"  a{k} = 1.0 + t + {k}" for k in range(chains)]
+    lines += ["  for _ in range(iters):"]
+    lines += [f"   a{k} = a{k} * 0.9999999 + 1e-7" for k in range(chains)]
+    lines += ["  out[t] = " + " + ".join(f"a{k}" for k in range(chains))]
+    scope = {"numba": numba}
+    exec("\n".join(lines), scope)  # noqa: S102 - our own generated source
+    return numba.njit(parallel=True)(scope["chains_kernel"])
+
+
+def thread_ceiling(iters: int = 20_000_000, chains: int = 32) -> dict:
+    """What two threads give at all at this moment: the same per-thread work (``chains``
+    multiply-add chains, enough to fill the floating-point pipes as a pair-force loop does) on
+    one thread and on two; speed-up = 2 t1 / t2. 2.0 on two real cores; toward 1.0 where the
+    two virtual CPUs share a physical core with the host's other work."""
+    import numba
+    import numpy as np
+
+    kernel = _chains_kernel(chains)
+    out = np.zeros(2)
+    kernel(2, 10, out)  # compile
+    t = {}
+    for nt in (1, 2):
+        numba.set_num_threads(nt)
+        t0 = time.perf_counter()
+        kernel(nt, iters, out)
+        t[nt] = time.perf_counter() - t0
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return {"one_thread_s": t[1], "two_threads_s": t[2], "speedup": 2 * t[1] / t[2]}

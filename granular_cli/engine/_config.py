@@ -66,9 +66,10 @@ JIT_PARALLEL = dict(JIT, parallel=True)
 
 # Number of chunks the parallel per-particle passes are cut into (many more than threads).
 PARALLEL_CHUNKS = 64
-# The kernels' ``parallel`` argument: 0 serial, this value the parallel kernels on copies in cell
-# order, k > 0 (MD only; FIRE takes any nonzero as parallel) k bands of the arrays as they are.
-PARALLEL_COPY = -1
+# Parallel MD runs on one band of the rows per thread, in place, when at most this fraction of
+# the list's entries cross the bands' borders (those are evaluated serially first: a fraction f
+# bounds the gain of 2 threads by 2 / (1 + f)); else on copies in cell order (integrate.py).
+BAND_BORDER_MAX = 0.15
 
 # Named places in the small arrays the integrators keep between calls (module-level integers are
 # compile-time constants for numba, so the names cost nothing).

@@ -24,12 +24,12 @@ kernels take ``c = dt``); ``disp`` is written only when the kernel returns with 
 The reduced masses of the list entries are computed once per call. A non-finite velocity stops
 the run at the end of the pass in which it appeared.
 
-On threads (``parallel``, engine/_config.py's ``PARALLEL_*``), when the caller keeps the disks
-in spatial order: the rows are cut into one band per thread (``forces._bands``); the few pairs
-across the bands' borders are evaluated first, serially, and each band then runs that same
-pass on its rows, adding them where their entries fall. Every sum keeps the serial order, so
-the trajectory is bitwise the serial one. Otherwise the kernel copies the state and the list
-into cell order, evaluates the pairs in parallel into per-pair buffers and sums them per
+On threads, when the disks are in spatial order (few pairs across the borders, at most
+``BAND_BORDER_MAX`` of the entries; a caller's re-sorting keeps them so): the rows are cut into
+one band per thread (``forces._bands``); the pairs across the bands' borders are evaluated
+first, serially, and each band then runs that same pass on its rows, adding them where their
+entries fall. Every sum keeps the serial order, so the trajectory is bitwise the serial one.
+Otherwise the kernel copies the state and the list into cell order, evaluates the pairs in parallel into per-pair buffers and sums them per
 particle in the canonical pair order (bitwise the serial sums again), fused with the kicks and
 the drift; the copies go back when the kernel returns, once per list build.
 """
@@ -38,7 +38,7 @@ import numba
 import numpy as np
 
 from ._config import (FLAG_FORCES_CURRENT, FLAG_HALF_KICK, JIT, JIT_PARALLEL, LAW_GAMMA_N,
-                      LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, PARALLEL_CHUNKS, PARALLEL_COPY,
+                      BAND_BORDER_MAX, LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, PARALLEL_CHUNKS,
                       STATUS_DONE, STATUS_NONFINITE, STATUS_REBUILD, njit)
 from .forces import (_advance_one, _band_forces, _bands, _pair_forces_parallel, _pair_meff,
                      _rows)
@@ -134,17 +134,18 @@ def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam
 @njit(**JIT)
 def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii, box,
              row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, lam_xy, affine, skin,
-             meff, law, frictional, damped, inc_start, inc_entries, pair_f, flags, nband):
-    """The steps of ``_md_run``: serially (``pair_f`` None), or in parallel on ``nband`` bands
-    of the list as it is (``nband > 0``), or in parallel on copies in storage order (``nband``
-    0). Serial or not is decided by the type, so each compiled version holds only its own
-    kernels."""
+             meff, law, frictional, damped, inc_start, inc_entries, pair_f, flags, bands):
+    """The steps of ``_md_run``: serially (``pair_f`` None), or in parallel on the bands of the
+    list as it is (``bands``, forces._bands, with at least two bands), or in parallel on copies
+    in storage order. Serial or not is decided by the type, so each compiled version holds only
+    its own kernels."""
     n = x.shape[0]
     kn, kt, mu = law[LAW_KN], law[LAW_KT], law[LAW_MU]
     gamma_n, gamma_t = law[LAW_GAMMA_N], law[LAW_GAMMA_T]
     done = 0
-    banded = pair_f is not None and nband > 0
-    copying = pair_f is not None and nband == 0
+    bounds, band_p, band_i, q_start, in_k, in_q, u_start = bands
+    banded = pair_f is not None and bounds.shape[0] > 2
+    copying = pair_f is not None and not banded
     # work arrays of the copying parallel pass, which runs on fixed chunks (a constant:
     # numba.get_num_threads() would make this uncacheable)
     acc = np.empty((n if copying else 0, 2))
@@ -152,13 +153,8 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
     chunk_out = np.zeros((PARALLEL_CHUNKS, 2))
     no_counts = np.empty(0, np.int64)
     no_fn = np.empty(0)
-    if banded:
-        bounds, band_p, band_i, q_start, in_k, in_q, u_start = _bands(row_start, nbr, nband)
-    else:
-        bounds, band_p, band_i, q_start = no_counts, no_counts, no_counts, no_counts
-        in_k, in_q, u_start = no_counts, no_counts, no_counts
     band_f = np.empty((band_p.shape[0], 3))
-    band_out = np.zeros((max(nband, 1), 2))
+    band_out = np.zeros((max(bounds.shape[0] - 1, 1), 2))
     first = True
     while True:
         closing = flags[FLAG_HALF_KICK] == 1
@@ -237,59 +233,63 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
     place; ``box`` is the cell ``(Lx, Ly, xy)``; ``background_damping`` is a rate (1/time) on
     every velocity; ``inc_start``, ``inc_entries`` (forces._incidence) and ``pair_f [m, 3]`` are
     the parallel work arrays, None for a serial run (then the parallel kernels are never
-    compiled). With them, ``parallel == PARALLEL_COPY`` copies the state into cell order first
-    (below); ``parallel = k > 0`` runs ``k`` bands of the arrays as they are, for a caller that
-    keeps the disks in spatial order.
+    compiled); ``parallel`` is then the number of threads.
 
-    In parallel, the steps run on copies of the state and the list in cell order: each thread
-    then works on a band of space, its particles' partners are mostly its own, so the pair pass
-    rarely reads what the other thread has just written and no cache line is written by two
-    threads. Pairs are evaluated from the same numbers and summed per particle in the canonical
-    order, so the results are those of the serial kernel, bit for bit. The copies go back once
-    per call, that is once per list build.
+    In parallel, the rows are cut into one band per thread. When the disks are in spatial order
+    (kept so by the caller, or as a packing was made), few pairs cross the bands' borders, and
+    the steps run on the bands of the arrays as they are (_md_loop). Otherwise (more than
+    ``BAND_BORDER_MAX`` of the entries across) they run on copies of the state and the list in
+    cell order: each thread then works on a band of space, its particles' partners are mostly
+    its own, so the pair pass rarely reads what the other thread has just written and no cache
+    line is written by two threads. Pairs are evaluated from the same numbers and summed per
+    particle in the canonical order, so the results are those of the serial kernel, bit for bit.
+    The copies go back once per call, that is once per list build.
     """
     x, v, w, force, torque, mass, inertia, radii, disp, dtheta = particles
     row_start, nbr, shift, spring, x0, box0, reach, skin = vlist
     lam_x, lam_y, lam_xy, norm = affine_map(box, box0)
     affine = reach * norm
     meff = _pair_meff(mass, row_start, nbr, damped)
+    none = np.empty(0, np.int64)
     if pair_f is not None:
-        if parallel == PARALLEL_COPY:
-            # the first evaluation will use up the pending slips
-            consumed = flags[FLAG_FORCES_CURRENT] == 0
-            order = _cell_order(x, box, reach)
-            row_s, nbr_s, shift_s, spring_s, meff_s, pmap, inc_start_s, inc_s = _storage_list(
-                order, row_start, nbr, shift, spring, meff, inc_start, inc_entries)
-            xs, vs, ws, fs, ts = x[order], v[order], w[order], force[order], torque[order]
-            status, done = _md_loop(nsteps, dt, background_damping, xs, vs, ws, fs, ts,
-                                    mass[order], inertia[order], radii[order], box, row_s, nbr_s,
-                                    shift_s, spring_s, disp[order], dtheta[order], x0[order],
-                                    lam_x, lam_y, lam_xy, affine, skin, meff_s, law, frictional,
-                                    damped, inc_start_s, inc_s, pair_f, flags, 0)
-            for q in range(order.shape[0]):
-                i = order[q]
-                x[i, 0], x[i, 1] = xs[q, 0], xs[q, 1]
-                v[i, 0], v[i, 1] = vs[q, 0], vs[q, 1]
-                force[i, 0], force[i, 1] = fs[q, 0], fs[q, 1]
-                w[i] = ws[q]
-                torque[i] = ts[q]
-            if frictional:
-                for p in range(nbr.shape[0]):
-                    spring[p] = spring_s[pmap[p]]
-            # the slips left for the next call, as _md_loop leaves them: dt v on REBUILD, else none
-            if status == STATUS_REBUILD or consumed:
-                rebuild = status == STATUS_REBUILD
-                for i in range(x.shape[0]):
-                    disp[i, 0] = dt * v[i, 0] if rebuild else 0.0
-                    disp[i, 1] = dt * v[i, 1] if rebuild else 0.0
-                    if frictional:
-                        dtheta[i] = dt * w[i] if rebuild else 0.0
-            return status, done
-        # in place: the caller keeps the disks in spatial order itself (relabel.py)
-        return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia,
-                        radii, box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y,
-                        lam_xy, affine, skin, meff, law, frictional, damped, inc_start,
-                        inc_entries, pair_f, flags, parallel)
+        bands = _bands(row_start, nbr, max(parallel, 1))
+        if bands[0].shape[0] > 2 and bands[1].shape[0] <= BAND_BORDER_MAX * nbr.shape[0]:
+            return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass,
+                            inertia, radii, box, row_start, nbr, shift, spring, disp, dtheta, x0,
+                            lam_x, lam_y, lam_xy, affine, skin, meff, law, frictional, damped,
+                            inc_start, inc_entries, pair_f, flags, bands)
+        # the first evaluation will use up the pending slips
+        consumed = flags[FLAG_FORCES_CURRENT] == 0
+        order = _cell_order(x, box, reach)
+        row_s, nbr_s, shift_s, spring_s, meff_s, pmap, inc_start_s, inc_s = _storage_list(
+            order, row_start, nbr, shift, spring, meff, inc_start, inc_entries)
+        xs, vs, ws, fs, ts = x[order], v[order], w[order], force[order], torque[order]
+        status, done = _md_loop(nsteps, dt, background_damping, xs, vs, ws, fs, ts, mass[order],
+                                inertia[order], radii[order], box, row_s, nbr_s, shift_s,
+                                spring_s, disp[order], dtheta[order], x0[order], lam_x, lam_y,
+                                lam_xy, affine, skin, meff_s, law, frictional, damped,
+                                inc_start_s, inc_s, pair_f, flags,
+                                (none, none, none, none, none, none, none))
+        for q in range(order.shape[0]):
+            i = order[q]
+            x[i, 0], x[i, 1] = xs[q, 0], xs[q, 1]
+            v[i, 0], v[i, 1] = vs[q, 0], vs[q, 1]
+            force[i, 0], force[i, 1] = fs[q, 0], fs[q, 1]
+            w[i] = ws[q]
+            torque[i] = ts[q]
+        if frictional:
+            for p in range(nbr.shape[0]):
+                spring[p] = spring_s[pmap[p]]
+        # the slips left for the next call, as _md_loop leaves them: dt v on REBUILD, else none
+        if status == STATUS_REBUILD or consumed:
+            rebuild = status == STATUS_REBUILD
+            for i in range(x.shape[0]):
+                disp[i, 0] = dt * v[i, 0] if rebuild else 0.0
+                disp[i, 1] = dt * v[i, 1] if rebuild else 0.0
+                if frictional:
+                    dtheta[i] = dt * w[i] if rebuild else 0.0
+        return status, done
     return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii,
                     box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, lam_xy,
-                    affine, skin, meff, law, frictional, damped, None, None, None, flags, 0)
+                    affine, skin, meff, law, frictional, damped, None, None, None, flags,
+                    (none, none, none, none, none, none, none))
