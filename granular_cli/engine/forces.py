@@ -101,8 +101,11 @@ def _kick(u, a, h, damping):
 
 
 @njit(inline="always", **JIT)
-def _advance_one(vx, vy, wi, ax, ay, alpha, h, damping, closing, drift, frictional):
-    """Velocity Verlet's kicks of one particle: (vx, vy, w, vx + vy after the closing kick)."""
+def _advance_one(vx, vy, wi, ax, ay, alpha, h, damping, closing, drift, frictional, xx, yy, x0x,
+                 x0y, dt, lam_x, lam_y, lam_xy):
+    """Velocity Verlet's kicks and drift of one particle at ``(xx, yy)`` with the position
+    ``x0`` at the list build: (vx, vy, w, vx + vy after the closing kick, new x, new y, squared
+    displacement ``|x - M x0|^2`` after the drift, 0 without one)."""
     fin = 0.0
     if closing:
         vx = _kick(vx, ax, h, damping)
@@ -110,12 +113,18 @@ def _advance_one(vx, vy, wi, ax, ay, alpha, h, damping, closing, drift, friction
         fin = vx + vy
         if frictional:
             wi = _kick(wi, alpha, h, damping)
+    d2 = 0.0
     if drift:
         vx = _kick(vx, ax, h, damping)
         vy = _kick(vy, ay, h, damping)
         if frictional:
             wi = _kick(wi, alpha, h, damping)
-    return vx, vy, wi, fin
+        xx = xx + dt * vx
+        yy = yy + dt * vy
+        ex = xx - (lam_x * x0x + lam_xy * x0y)
+        ey = yy - lam_y * x0y
+        d2 = ex * ex + ey * ey
+    return vx, vy, wi, fin, xx, yy, d2
 
 
 @njit(**JIT)
@@ -229,25 +238,16 @@ def _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, 
             fn_sum += row_fn
         if closing or drift:
             m = mass[i]
-            vx, vy, wi, fin = _advance_one(v[i, 0], v[i, 1], w[i] if frictional else 0.0,
-                                           fxi / m, fyi / m,
-                                           ti / inertia[i] if frictional else 0.0, h, damping,
-                                           closing, drift, frictional)
+            vx, vy, wi, fin, x[i, 0], x[i, 1], d2 = _advance_one(
+                v[i, 0], v[i, 1], w[i] if frictional else 0.0, fxi / m, fyi / m,
+                ti / inertia[i] if frictional else 0.0, h, damping, closing, drift, frictional,
+                x[i, 0], x[i, 1], x0[i, 0], x0[i, 1], dt, lam_x, lam_y, lam_xy)
             finite += fin
-            v[i, 0] = vx
-            v[i, 1] = vy
+            v[i, 0], v[i, 1] = vx, vy
             if frictional:
                 w[i] = wi
-            if drift:
-                xx = x[i, 0] + dt * vx
-                yy = x[i, 1] + dt * vy
-                x[i, 0] = xx
-                x[i, 1] = yy
-                ex = xx - (lam_x * x0[i, 0] + lam_xy * x0[i, 1])
-                ey = yy - lam_y * x0[i, 1]
-                d2 = ex * ex + ey * ey
-                if d2 > d2max:
-                    d2max = d2
+            if d2 > d2max:
+                d2max = d2
     return ncontact, fn_sum, finite, d2max
 
 

@@ -108,25 +108,16 @@ def _gather_advance(x, v, w, force, torque, mass, inertia, radii, x0, lam_x, lam
                 for k in range(lo, hi):
                     alpha[k] = torque[k] / inertia[k]
             for k in range(lo, hi):
-                vx, vy, wk, fin = _advance_one(v[k, 0], v[k, 1], w[k] if frictional else 0.0,
-                                               a1[2 * k], a1[2 * k + 1],
-                                               alpha[k] if frictional else 0.0, h, damping,
-                                               closing, drift, frictional)
+                vx, vy, wk, fin, x[k, 0], x[k, 1], d2 = _advance_one(
+                    v[k, 0], v[k, 1], w[k] if frictional else 0.0, a1[2 * k], a1[2 * k + 1],
+                    alpha[k] if frictional else 0.0, h, damping, closing, drift, frictional,
+                    x[k, 0], x[k, 1], x0[k, 0], x0[k, 1], dt, lam_x, lam_y, lam_xy)
                 finite += fin
-                v[k, 0] = vx
-                v[k, 1] = vy
+                v[k, 0], v[k, 1] = vx, vy
                 if frictional:
                     w[k] = wk
-                if drift:
-                    xx = x[k, 0] + dt * vx
-                    yy = x[k, 1] + dt * vy
-                    x[k, 0] = xx
-                    x[k, 1] = yy
-                    ex = xx - (lam_x * x0[k, 0] + lam_xy * x0[k, 1])
-                    ey = yy - lam_y * x0[k, 1]
-                    d2 = ex * ex + ey * ey
-                    if d2 > d2max:
-                        d2max = d2
+                if d2 > d2max:
+                    d2max = d2
         chunk_out[c, 0] = finite
         chunk_out[c, 1] = d2max
 
