@@ -146,6 +146,6 @@ def test_bands_list_exactly_the_entries_beyond_their_band():
     assert np.array_equal(in_k, nbr[band_p[in_q]].astype(np.int64))
     assert np.all(np.diff(in_k * len(nbr) + band_p[in_q]) > 0)
     assert np.array_equal(u_start, np.searchsorted(in_k, bounds))
-    # about equal numbers of entries per band
-    per_band = np.diff(row_start[bounds])
-    assert per_band.max() - per_band.min() <= 2 * np.diff(row_start).max()
+    # about equal work per band: its rows plus their entries
+    per_band = np.diff(row_start[bounds] + bounds)
+    assert per_band.max() - per_band.min() <= 2 * (np.diff(row_start).max() + 1)

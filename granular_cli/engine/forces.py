@@ -307,19 +307,21 @@ def _incidence(row_start, nbr, n):
 
 @njit(**JIT)
 def _bands(row_start, nbr, nband):
-    """The rows cut into ``nband`` bands of about equal numbers of entries, for ``_rows`` on
-    threads: ``bounds [nband + 1]``; the entries reaching beyond their band, ascending (``band_p
-    [c]``, their rows ``band_i [c]``, each band's first ``q_start [nband + 1]``); the same by
-    the particle they end on, then entry (``in_k [c]``, ``in_q [c]`` indices into ``band_p``,
-    each band's first ``u_start [nband + 1]``). On a spatially ordered list only the pairs
-    across the bands' borders reach beyond."""
+    """The rows cut into ``nband`` bands of about equal work (rows plus entries: a particle's
+    own share of a step costs about one entry), for ``_rows`` on threads: ``bounds [nband +
+    1]``; the entries reaching beyond their band, ascending (``band_p [c]``, their rows ``band_i
+    [c]``, each band's first ``q_start [nband + 1]``); the same by the particle they end on,
+    then entry (``in_k [c]``, ``in_q [c]`` indices into ``band_p``, each band's first ``u_start
+    [nband + 1]``). On a spatially ordered list only the pairs across the bands' borders reach
+    beyond. (Cut by entries alone, the two bands of a 3000-disk packing took times 9% apart;
+    by rows plus entries 5%.)"""
     n = row_start.shape[0] - 1
     m = nbr.shape[0]
     bounds = np.full(nband + 1, n, np.int64)
     bounds[0] = 0
     t = 1
     for i in range(n + 1):
-        while t < nband and row_start[i] * nband >= t * m:
+        while t < nband and (row_start[i] + i) * nband >= t * (m + n):
             bounds[t] = i
             t += 1
     q_start = np.zeros(nband + 1, np.int64)
