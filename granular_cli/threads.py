@@ -10,8 +10,9 @@ of the parallel kernels is kept short, since on a busy machine every step of it 
 2. one untimed parallel step (it wakes the threads and, the first time in the process, loads
    or compiles the kernels), then two timed calls of PROBE_SHORT and PROBE_LONG steps: the
    parallel time per step is their difference over the difference of their steps, free of
-   what every call costs once (the copy into cell order when the run does not keep the disks
-   in spatial order itself: once per list build in a real run, but several steps in a probe);
+   what every call costs once (cutting the list into bands, or the copy into cell order when
+   the disks are not in spatial order: once per list build in a real run, but several steps
+   in a probe);
 3. the rest on the faster, the parallel kernels only if faster by GAIN. Every later call is
    timed too, so a kernel that slows down is left.
 
