@@ -63,3 +63,29 @@ def test_bench_scale_alternates_pairs_and_takes_the_median_ratio():
 def test_bench_md_rejects_bad_arguments():
     res = runner.invoke(app, ["bench", "md", "--n", "1", "--no-compile"])
     assert res.exit_code == 2
+
+
+def test_the_thread_ceiling_runs_the_same_chains_on_one_and_two_threads():
+    """bench/thread_ceiling.py's kernel: every thread the same multiply-add chains (checked
+    against plain Python), and the speed-up is the one-thread time over the two-thread time of
+    the same work per thread, times two; the thread count is restored."""
+    import numba
+    import numpy as np
+
+    from granular_cli.bench.machine import _chains_kernel, thread_ceiling
+
+    out = np.zeros(2)
+    _chains_kernel(3)(2, 5, out)
+    for t in range(2):
+        expected = 0.0
+        for k in range(3):
+            a = 1.0 + t + k
+            for _ in range(5):
+                a = a * 0.9999999 + 1e-7
+            expected += a
+        assert out[t] == pytest.approx(expected, rel=1e-15)
+    before = numba.get_num_threads()
+    r = thread_ceiling(iters=20_000, chains=4)
+    assert r["speedup"] == 2 * r["one_thread_s"] / r["two_threads_s"]
+    assert r["one_thread_s"] > 0 and r["two_threads_s"] > 0
+    assert numba.get_num_threads() == before

@@ -103,11 +103,14 @@ def thread_ceiling(iters: int = 20_000_000, chains: int = 32) -> dict:
     kernel = _chains_kernel(chains)
     out = np.zeros(2)
     kernel(2, 10, out)  # compile
+    before = numba.get_num_threads()
     t = {}
-    for nt in (1, 2):
-        numba.set_num_threads(nt)
-        t0 = time.perf_counter()
-        kernel(nt, iters, out)
-        t[nt] = time.perf_counter() - t0
-    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    try:
+        for nt in (1, 2):
+            numba.set_num_threads(min(nt, numba.config.NUMBA_NUM_THREADS))
+            t0 = time.perf_counter()
+            kernel(nt, iters, out)
+            t[nt] = time.perf_counter() - t0
+    finally:
+        numba.set_num_threads(before)
     return {"one_thread_s": t[1], "two_threads_s": t[2], "speedup": 2 * t[1] / t[2]}
