@@ -4,10 +4,11 @@
                           [--kernels auto|parallel] [--resort off|on|auto]
 
 Each round runs, in a fresh interpreter per tree, velocity Verlet on the `granmod bench md`
-system (N >= 10,000: tiles of it, as `granmod bench scale` makes them; `--resort on` relabels the
-disks along space first and keeps them so, `--kernels parallel` forces the threads) and reports wall and CPU time per particle-step (CPU time is the robust one on a busy
-machine: it does not count the time the process waited for a core). Prints the medians and the
-ratios NEW / OLD.
+system (N >= 10,000: tiles of it, as `granmod bench scale` makes them; `--resort on` relabels
+the disks along space first and keeps them so, `--kernels parallel` forces the threads) and
+reports wall and CPU time per particle-step (CPU time is the robust one on a busy machine: it
+does not count the time the process waited for a core). Prints the medians and the ratios
+NEW / OLD.
 """
 
 from __future__ import annotations
@@ -27,23 +28,26 @@ except ImportError:  # trees from before the bench package
     from granular_cli.benchmarks import LAW, SKIN, md_dt, prepare_packing, large_packing
 from granular_cli.simulation import Simulation
 n, steps, threads = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
-opts = dict(kernels=sys.argv[4], resort={"on": True, "off": False}.get(sys.argv[5], sys.argv[5]))
+resort = {"on": True, "off": False}.get(sys.argv[5], sys.argv[5])
+opts = dict(kernels=sys.argv[4], resort=resort)
 state = prepare_packing(n, seed=0) if n < 10000 else large_packing(n, seed=0)
 n = state.n
-Simulation(state.copy(), LAW, skin=SKIN, threads=threads, **opts).run_md(20, md_dt(state))  # compile
+warm = Simulation(state.copy(), LAW, skin=SKIN, threads=threads, **opts)
+warm.run_md(20, md_dt(state))  # compile or load the kernels
 sim = Simulation(state.copy(), LAW, skin=SKIN, threads=threads, **opts)
 sim.run_md(1, md_dt(state))  # the first relabelling along space (resort), not timed
 w0, c0 = time.perf_counter(), time.process_time()
 sim.run_md(steps, md_dt(state))
 w1, c1 = time.perf_counter(), time.process_time()
-print(json.dumps({"wall_ns": 1e9 * (w1 - w0) / (n * steps), "cpu_ns": 1e9 * (c1 - c0) / (n * steps)}))
+per = 1e9 / (n * steps)
+print(json.dumps({"wall_ns": per * (w1 - w0), "cpu_ns": per * (c1 - c0)}))
 """
 
 
 def run(tree: str, args) -> dict:
     env = dict(os.environ, PYTHONPATH=tree)
-    out = subprocess.run([sys.executable, "-c", RUN, str(args.n), str(args.steps), str(args.threads),
-                          args.kernels, args.resort],
+    out = subprocess.run([sys.executable, "-c", RUN, str(args.n), str(args.steps),
+                          str(args.threads), args.kernels, args.resort],
                          env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 

@@ -180,7 +180,8 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         vlist = VerletArrays(nl.row_start, nl.nbr, nl.shift, self.spring, nl.x0, nl.box0,
                              nl.reach, nl.skin)
         if parallel and self.parallel:
-            work = (min(self.threads, numba.config.NUMBA_NUM_THREADS), self._inc_start, self._inc_entries, self._pair_f)
+            threads = min(self.threads, numba.config.NUMBA_NUM_THREADS)
+            work = (threads, self._inc_start, self._inc_entries, self._pair_f)
         else:
             work = (0, None, None, None)
         return (particles, vlist, self._cell_array(), self._law_array, self.law.frictional,

@@ -29,16 +29,17 @@ On threads, when the disks are in spatial order (few pairs across the borders, a
 one band per thread (``forces._bands``); the pairs across the bands' borders are evaluated
 first, serially, and each band then runs that same pass on its rows, adding them where their
 entries fall. Every sum keeps the serial order, so the trajectory is bitwise the serial one.
-Otherwise the kernel copies the state and the list into cell order, evaluates the pairs in parallel into per-pair buffers and sums them per
-particle in the canonical pair order (bitwise the serial sums again), fused with the kicks and
-the drift; the copies go back when the kernel returns, once per list build.
+Otherwise the kernel copies the state and the list into cell order, evaluates the pairs in
+parallel into per-pair buffers and sums them per particle in the canonical pair order (bitwise
+the serial sums again), fused with the kicks and the drift; the copies go back when the kernel
+returns, once per list build.
 """
 
 import numba
 import numpy as np
 
-from ._config import (FLAG_FORCES_CURRENT, FLAG_HALF_KICK, JIT, JIT_PARALLEL, LAW_GAMMA_N,
-                      BAND_BORDER_MAX, LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, PARALLEL_CHUNKS,
+from ._config import (BAND_BORDER_MAX, FLAG_FORCES_CURRENT, FLAG_HALF_KICK, JIT, JIT_PARALLEL,
+                      LAW_GAMMA_N, LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, PARALLEL_CHUNKS,
                       STATUS_DONE, STATUS_NONFINITE, STATUS_REBUILD, njit)
 from .forces import (_advance_one, _band_forces, _bands, _pair_forces_parallel, _pair_meff,
                      _rows)
@@ -52,7 +53,8 @@ def _band_steps(bounds, q_start, u_start, x, v, w, radii, meff, box, row_start, 
                 damping, band_f, in_k, in_q, band_out):
     """``_rows`` on each band (forces._bands) in parallel, one band per thread; ``band_out
     [b, 2]`` receives each band's (finite sum, largest squared displacement). The entries across
-    the bands' borders must be in ``band_f`` already (forces._band_forces)."""
+    the bands' borders must be in ``band_f`` already (forces._band_forces). One array-taking
+    call per band and step: its reference counting costs nothing next to the band's rows."""
     for b in numba.prange(bounds.shape[0] - 1):
         _, _, finite, d2max = _rows(bounds[b], bounds[b + 1], x, v, w, radii, meff, box,
                                     row_start, nbr, shift, spring, du, dth, c, kn, kt, mu,
