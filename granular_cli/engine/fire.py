@@ -78,34 +78,27 @@ def _eval(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp, dtheta
 
 # -- the per-particle passes, each as a serial and a parallel twin --------------------------------
 
-def _residual_py(force, torque, radii, frictional, chunk_out):
-    """Per chunk, the largest |F_i|^2 and (|T_i| / a_i)^2 into ``chunk_out[c, 0]``."""
+def _residual_power_py(force, torque, v, w, radii, frictional, chunk_out):
+    """Per chunk, the largest |F_i|^2 and (|T_i| / a_i)^2 into ``chunk_out[c, 0]`` and the
+    power F . v (torques included) into ``chunk_out[c, 1]``: one pass for both, as every
+    iteration that does not stop needs both."""
     n = force.shape[0]
     nchunk = chunk_out.shape[0]
     for c in numba.prange(nchunk):
         r2 = 0.0
+        p = 0.0
         for i in range(c * n // nchunk, (c + 1) * n // nchunk):
             f2 = force[i, 0] * force[i, 0] + force[i, 1] * force[i, 1]
             if f2 > r2:
                 r2 = f2
+            p += force[i, 0] * v[i, 0] + force[i, 1] * v[i, 1]
             if frictional:
                 t = abs(torque[i]) / radii[i]
                 if t * t > r2:
                     r2 = t * t
-        chunk_out[c, 0] = r2
-
-
-def _power_py(force, torque, v, w, frictional, chunk_out):
-    """Per chunk, the power F . v (torques included) into ``chunk_out[c, 0]``."""
-    n = force.shape[0]
-    nchunk = chunk_out.shape[0]
-    for c in numba.prange(nchunk):
-        p = 0.0
-        for i in range(c * n // nchunk, (c + 1) * n // nchunk):
-            p += force[i, 0] * v[i, 0] + force[i, 1] * v[i, 1]
-            if frictional:
                 p += torque[i] * w[i]
-        chunk_out[c, 0] = p
+        chunk_out[c, 0] = r2
+        chunk_out[c, 1] = p
 
 
 def _backstep_py(x, v, w, disp, dtheta, dt, frictional, chunk_out):
@@ -175,10 +168,8 @@ def _mix_drift_py(x, v, w, force, torque, radii, disp, dtheta, x0, lam_x, lam_y,
         chunk_out[c, 0] = d2max
 
 
-_residual_serial = njit(**JIT)(twin(_residual_py, "_serial"))
-_residual_parallel = njit(**JIT_PARALLEL)(twin(_residual_py, "_parallel"))
-_power_serial = njit(**JIT)(twin(_power_py, "_serial"))
-_power_parallel = njit(**JIT_PARALLEL)(twin(_power_py, "_parallel"))
+_residual_power_serial = njit(**JIT)(twin(_residual_power_py, "_serial"))
+_residual_power_parallel = njit(**JIT_PARALLEL)(twin(_residual_power_py, "_parallel"))
 _backstep_serial = njit(**JIT)(twin(_backstep_py, "_serial"))
 _backstep_parallel = njit(**JIT_PARALLEL)(twin(_backstep_py, "_parallel"))
 _kick_serial = njit(**JIT)(twin(_kick_py, "_serial"))
@@ -231,9 +222,9 @@ def _fire_run(max_iter, ftol, ftol_abs, fire, fire_params, particles, vlist, box
             out[OUT_MEAN_FN] = fn_sum / nc if nc > 0 else 0.0
             out[OUT_CONTACTS] = nc
         if pair_f is not None:
-            _residual_parallel(force, torque, radii, frictional, chunks)
+            _residual_power_parallel(force, torque, v, w, radii, frictional, chunks)
         else:
-            _residual_serial(force, torque, radii, frictional, chunks)
+            _residual_power_serial(force, torque, v, w, radii, frictional, chunks)
         res = np.sqrt(_chunk_max(chunks, 0))
         out[OUT_RESIDUAL] = res
         if not np.isfinite(res):
@@ -243,11 +234,7 @@ def _fire_run(max_iter, ftol, ftol_abs, fire, fire_params, particles, vlist, box
         if fire[FIRE_ITERATIONS] >= max_iter:
             return STATUS_MAX_ITER
         dt, alpha = fire[FIRE_DT], fire[FIRE_ALPHA]
-        if pair_f is not None:
-            _power_parallel(force, torque, v, w, frictional, chunks)
-        else:
-            _power_serial(force, torque, v, w, frictional, chunks)
-        power = _chunk_sum(chunks, 0)
+        power = _chunk_sum(chunks, 1)
         if power > 0.0:
             fire[FIRE_N_POS] += 1
             fire[FIRE_N_NEG] = 0
@@ -438,9 +425,9 @@ def _fire_cell_run(max_iter, ftol, ftol_abs, fire, fire_params, particles, vlist
             f_c[a] = -volume * r * inv_ell
         out[OUT_STRESS_RESIDUAL] = stress_res
         if parallel:
-            _residual_parallel(force, torque, radii, frictional, chunks)
+            _residual_power_parallel(force, torque, v, w, radii, frictional, chunks)
         else:
-            _residual_serial(force, torque, radii, frictional, chunks)
+            _residual_power_serial(force, torque, v, w, radii, frictional, chunks)
         res = np.sqrt(_chunk_max(chunks, 0))
         out[OUT_RESIDUAL] = res
         if not (np.isfinite(res) and np.isfinite(stress_res)):
@@ -450,11 +437,7 @@ def _fire_cell_run(max_iter, ftol, ftol_abs, fire, fire_params, particles, vlist
         if fire[FIRE_ITERATIONS] >= max_iter:
             return STATUS_MAX_ITER
         dt, alpha = fire[FIRE_DT], fire[FIRE_ALPHA]
-        if parallel:
-            _power_parallel(force, torque, v, w, frictional, chunks)
-        else:
-            _power_serial(force, torque, v, w, frictional, chunks)
-        power = _chunk_sum(chunks, 0)
+        power = _chunk_sum(chunks, 1)
         for a in range(k):
             power += f_c[a] * cell_v[a]
         if power > 0.0:
