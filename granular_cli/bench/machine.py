@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import resource
 import statistics
@@ -77,9 +78,11 @@ def busy_core(on: bool = True):
         proc.wait()
 
 
+@functools.lru_cache(maxsize=None)
 def _chains_kernel(chains: int):
     """A prange over threads, each running ``chains`` independent multiply-add chains on
-    scalars (generated source), so nothing touches memory and nothing synchronises."""
+    scalars (generated source), so nothing touches memory and nothing synchronises; made and
+    compiled once per chain count in a process."""
     import numba
 
     lines = ["def chains_kernel(nt, iters, out):", " for t in numba.prange(nt):"]
