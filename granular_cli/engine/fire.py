@@ -45,7 +45,7 @@ from .forces import _affine_slip, _forces_parallel, _forces_serial, _pair_meff
 from .neighbors import affine_map
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _eval(x, v, w, radii, meff, box, row_start, nbr, shift, spring, disp, dtheta, law,
           frictional, damped, force, torque, parallel, inc_start, inc_entries, pair_f):
     """Forces from the current state, consuming the accumulated displacements.
@@ -168,17 +168,17 @@ def _mix_drift_py(x, v, w, force, torque, radii, disp, dtheta, x0, lam_x, lam_y,
         chunk_out[c, 0] = d2max
 
 
-_residual_power_serial = njit(**JIT)(twin(_residual_power_py, "_serial"))
+_residual_power_serial = njit(inline="always", **JIT)(twin(_residual_power_py, "_serial"))
 _residual_power_parallel = njit(**JIT_PARALLEL)(twin(_residual_power_py, "_parallel"))
-_backstep_serial = njit(**JIT)(twin(_backstep_py, "_serial"))
+_backstep_serial = njit(inline="always", **JIT)(twin(_backstep_py, "_serial"))
 _backstep_parallel = njit(**JIT_PARALLEL)(twin(_backstep_py, "_parallel"))
-_kick_serial = njit(**JIT)(twin(_kick_py, "_serial"))
+_kick_serial = njit(inline="always", **JIT)(twin(_kick_py, "_serial"))
 _kick_parallel = njit(**JIT_PARALLEL)(twin(_kick_py, "_parallel"))
-_mix_drift_serial = njit(**JIT)(twin(_mix_drift_py, "_serial"))
+_mix_drift_serial = njit(inline="always", **JIT)(twin(_mix_drift_py, "_serial"))
 _mix_drift_parallel = njit(**JIT_PARALLEL)(twin(_mix_drift_py, "_parallel"))
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _chunk_sum(chunk_out, col):
     s = 0.0
     for c in range(chunk_out.shape[0]):
@@ -186,7 +186,7 @@ def _chunk_sum(chunk_out, col):
     return s
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _chunk_max(chunk_out, col):
     m = 0.0
     for c in range(chunk_out.shape[0]):

@@ -251,7 +251,7 @@ def _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, 
     return ncontact, fn_sum, finite, d2max
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
                    kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque):
     """Forces ``[n, 2]`` and torques ``[n]`` (overwritten); springs advance by ``c du``, ``c dth``.
