@@ -189,6 +189,7 @@ def _run_stages(exp, reporter, force, until, out_dir, threads) -> list[Path]:
     loaded: dict[int, object] = {}  # verified final checkpoints of this run, by stage
     state: State | None = None
     stop_index = _until_index(exp, until)
+    helper_checked = False
     for k, params in enumerate(exp.stages):
         stage = get_stage(params.type)
         final, partial = stage_paths(out_dir, k, params.type)
@@ -215,6 +216,15 @@ def _run_stages(exp, reporter, force, until, out_dir, threads) -> list[Path]:
             ctx = PipelineContext(exp, k, hashes[k], partial, reporter, n_threads, resume,
                                   params.type, out_dir, paths[:k],
                                   paths[src] if src is not None else None)
+            if not helper_checked:  # the first stage to run: FIRE's kernel may compile ahead
+                helper_checked = True
+                if any(get_stage(p.type).relaxes for p in exp.stages[k:]):
+                    from . import precompile
+                    from .simulation import PARALLEL_MIN_PARTICLES
+
+                    n = exp.model.system.n
+                    precompile.start(ctx.law, parallel=n_threads > 1 and (
+                        n is None or n >= PARALLEL_MIN_PARTICLES))
             reporter.stage_start(k, params.type, None)
             t0 = time.perf_counter()
             try:

@@ -26,7 +26,7 @@ from .relaxation import (CELL_MASS_OF_MEAN, STRESS_FLOOR, CellControl,  # noqa: 
                          FireParams, RelaxResult, _STATUS, _fire_cell_kernel)
 from .timestep import stability_dt, stability_formula  # noqa: F401 (part of this module's API)
 from .timestep import design_factor, reference_stiffness
-from . import threads
+from . import precompile, threads
 from .state import ContactLaw, State
 
 # Below this many particles the parallel kernels cost more than they save.
@@ -408,6 +408,7 @@ class Simulation(CellMaps, Readout, SpatialOrder):
             it0 = fire[cfg.FIRE_ITERATIONS]
             if cell_state is None:
                 parallel, cap, timed = self._plan(times, max(max_iter - int(it0), 0))
+                precompile.ready("fire-parallel" if parallel else "fire-serial")
                 t0 = time.perf_counter()
                 status = self._fire_kernel(min(max_iter, int(it0) + cap), ftol, ftol_abs, fire,
                                            fire_params, *self._kernel_args(parallel), out)

@@ -130,6 +130,9 @@ class Stage:
     check: Callable[..., list[str]] | None = None
     # the stage reads its packing (N, radii) from a file: [system] n may then be left out
     reads_packing: bool = False
+    # the stage relaxes packings with FIRE: on an empty kernel cache a run compiles FIRE's kernel
+    # in a second process from the start of its first such stage (precompile.py)
+    relaxes: bool = True
 
 
 @functools.cache

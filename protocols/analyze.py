@@ -74,4 +74,4 @@ def _plot(path, curves):
 
 
 stage = Stage("analyze", "CSV of every recorded series and probe table, and a quick-look PNG",
-              AnalyzeParams, run)
+              AnalyzeParams, run, relaxes=False)

@@ -134,4 +134,5 @@ def run(state, params: LoadParams, ctx) -> StageResult:
 
 
 stage = Stage("load", "a packing from a file: a granmod checkpoint, a LAMMPS data file or an "
-              "extended XYZ file", LoadParams, run, needs_state=False, reads_packing=True)
+              "extended XYZ file", LoadParams, run, needs_state=False, reads_packing=True,
+              relaxes=False)
