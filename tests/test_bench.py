@@ -89,3 +89,23 @@ def test_the_thread_ceiling_runs_the_same_chains_on_one_and_two_threads():
     assert r["speedup"] == 2 * r["one_thread_s"] / r["two_threads_s"]
     assert r["one_thread_s"] > 0 and r["two_threads_s"] > 0
     assert numba.get_num_threads() == before
+
+
+def test_the_stream_ceiling_splits_one_triad_between_the_threads():
+    """machine.stream_ceiling: the triad is a = b + s c over the whole array with any number of
+    slices, and the speed-up is the one-thread time over the two-thread time of that work."""
+    import numba
+    import numpy as np
+
+    from granular_cli.bench.machine import _triad_kernel, stream_ceiling
+
+    b, c = np.arange(7.0), np.arange(7.0) ** 2
+    for nchunk in (1, 2, 3):
+        a = np.zeros(7)
+        _triad_kernel()(a, b, c, 0.5, nchunk)
+        assert np.array_equal(a, b + 0.5 * c)
+    before = numba.get_num_threads()
+    r = stream_ceiling(megabytes=0.1, repeats=2)
+    assert r["speedup"] == r["one_thread_s"] / r["two_threads_s"]
+    assert r["megabytes"] == pytest.approx(0.1, rel=1e-3)
+    assert numba.get_num_threads() == before

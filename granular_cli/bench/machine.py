@@ -117,3 +117,47 @@ def thread_ceiling(iters: int = 20_000_000, chains: int = 32) -> dict:
     finally:
         numba.set_num_threads(before)
     return {"one_thread_s": t[1], "two_threads_s": t[2], "speedup": 2 * t[1] / t[2]}
+
+
+@functools.lru_cache(maxsize=None)
+def _triad_kernel():
+    """``a = b + s c`` over ``nchunk`` equal slices, one per prange iteration."""
+    import numba
+
+    @numba.njit(parallel=True)
+    def triad(a, b, c, s, nchunk):
+        n = a.shape[0]
+        for k in numba.prange(nchunk):
+            for i in range(k * n // nchunk, (k + 1) * n // nchunk):
+                a[i] = b[i] + s * c[i]
+
+    return triad
+
+
+def stream_ceiling(megabytes: float = 200.0, repeats: int = 5) -> dict:
+    """What two threads give a kernel that only streams memory: the triad ``a = b + s c`` over
+    three arrays of ``megabytes`` in all, on one thread and split between two (the best of
+    ``repeats`` each); speed-up = t1 / t2 of the same total work. Far above the caches it is
+    the share of the memory bandwidth one core cannot use alone."""
+    import numba
+    import numpy as np
+
+    n = max(2, int(megabytes * 1e6 / 24))
+    a, b, c = np.zeros(n), np.ones(n), np.full(n, 2.0)
+    kernel = _triad_kernel()
+    kernel(a, b, c, 0.5, 2)  # compile, and touch every page
+    before = numba.get_num_threads()
+    t = {}
+    try:
+        for nt in (1, 2):
+            numba.set_num_threads(min(nt, numba.config.NUMBA_NUM_THREADS))
+            best = float("inf")
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                kernel(a, b, c, 0.5, nt)
+                best = min(best, time.perf_counter() - t0)
+            t[nt] = best
+    finally:
+        numba.set_num_threads(before)
+    return {"megabytes": 24 * n / 1e6, "one_thread_s": t[1], "two_threads_s": t[2],
+            "one_thread_gb_per_s": 24 * n / t[1] / 1e9, "speedup": t[1] / t[2]}
