@@ -61,13 +61,15 @@ def system_packing(system, seed_offset: int = 0) -> State:
 def relaxed_packing(n: int, law: ContactLaw, phi: float, seed: int = 0, ftol: float = 1e-6,
                     max_iter: int = 100_000, skin: float | None = None,
                     velocity: float = 0.0) -> State:
-    """A random packing at ``phi`` relaxed by FIRE (at most ``max_iter`` iterations), then given
-    Gaussian velocities of standard deviation ``velocity`` per component and zero total momentum
-    (drawn from ``default_rng(seed + 1)``)."""
+    """A random packing at ``phi`` relaxed by FIRE (at most ``max_iter`` iterations), its disks
+    then in spatial order, and given Gaussian velocities of standard deviation ``velocity`` per
+    component and zero total momentum (drawn from ``default_rng(seed + 1)``). Sorted before and
+    after: relaxing a random start moves the disks across cells (38% of the slots out of order)."""
     from .simulation import Simulation
 
     state = spatial_order(random_packing(n, phi, seed=seed))
     Simulation(state, law, skin=skin).relax(ftol=ftol, max_iter=max_iter)
+    state = spatial_order(state)
     state.angular_velocities[:] = 0.0
     state.velocities[:] = 0.0
     if velocity > 0:
