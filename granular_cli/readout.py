@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import precompile
 from .contacts import Contacts
 from .conventions import pressure_shear, strain_of_cell
 from .engine.observables import _contacts
@@ -17,7 +16,6 @@ class Readout:
     def contacts(self) -> Contacts:
         s, nl, law = self.state, self.nlist, self.law
         self._ensure_list()
-        precompile.ready("contacts")
         i, j, shift, branch, overlap, ft, index = _contacts(
             s.positions, s.radii, self._cell_array(), nl.row_start, nl.nbr, nl.shift,
             self.spring, law.kn, law.kt, law.frictional)
