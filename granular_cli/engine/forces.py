@@ -343,14 +343,24 @@ def _bands(row_start, nbr, nband):
         if sweep == 0:
             band_p = np.empty(c, np.int64)
             band_i = np.empty(c, np.int64)
-    key = np.empty(band_p.shape[0], np.int64)
+    # by the particle they end on, then entry: a counting sort (band_p ascends), which spares
+    # the MD kernel numba's compile of a sort and a search (2.5 s of a cold start on threads)
+    first = np.zeros(n + 1, np.int64)
     for q in range(band_p.shape[0]):
-        key[q] = np.int64(nbr[band_p[q]]) * (m + 1) + band_p[q]
-    in_q = np.argsort(key)
-    in_k = np.empty(in_q.shape[0], np.int64)
-    for u in range(in_q.shape[0]):
-        in_k[u] = nbr[band_p[in_q[u]]]
-    u_start = np.searchsorted(in_k, bounds)
+        first[nbr[band_p[q]] + 1] += 1
+    for k in range(n):
+        first[k + 1] += first[k]
+    in_q = np.empty(band_p.shape[0], np.int64)
+    in_k = np.empty(band_p.shape[0], np.int64)
+    for q in range(band_p.shape[0]):
+        k = np.int64(nbr[band_p[q]])
+        u = first[k]
+        in_q[u] = q
+        in_k[u] = k
+        first[k] = u + 1
+    u_start = np.empty(nband + 1, np.int64)
+    for t in range(nband + 1):  # the entries ending below bounds[t]: first[k] is now k's end
+        u_start[t] = first[bounds[t] - 1] if bounds[t] > 0 else 0
     return bounds, band_p, band_i, q_start, in_k, in_q, u_start
 
 

@@ -146,6 +146,7 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
     chunk_out = np.zeros((PARALLEL_CHUNKS, 2))
     no_counts = np.empty(0, np.int64)
     no_fn = np.empty(0)
+    zero = np.int64(0)  # not the literal 0: the serial and the bands' _rows are then one compile
     band_f = np.empty((band_p.shape[0], 3))
     band_out = np.zeros((max(bounds.shape[0] - 1, 1), 2))
     first = True
@@ -160,12 +161,12 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
         d2max = 0.0
         if pair_f is None:
             if evaluated or closing or drift:
-                _, _, finite, d2max = _rows(0, n, x, v, w, radii, meff, box, row_start, nbr,
+                _, _, finite, d2max = _rows(zero, n, x, v, w, radii, meff, box, row_start, nbr,
                                             shift, spring, du, dth, c, kn, kt, mu, gamma_n,
                                             gamma_t, frictional, damped, force, torque,
                                             evaluated, closing, drift, mass, inertia, x0, lam_x,
-                                            lam_y, lam_xy, dt, background_damping, band_f, 0,
-                                            in_k, in_q, 0, 0)
+                                            lam_y, lam_xy, dt, background_damping, band_f, zero,
+                                            in_k, in_q, zero, zero)
         elif banded:
             if evaluated:
                 _band_forces(band_p, band_i, x, v, w, radii, meff, box, nbr, shift, spring, du,
