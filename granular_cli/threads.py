@@ -14,7 +14,13 @@ of the parallel kernels is kept short, since on a busy machine every step of it 
    the disks are not in spatial order: once per list build in a real run, but several steps
    in a probe);
 3. the rest on the faster, the parallel kernels only if faster by GAIN. Every later call is
-   timed too, so a kernel that slows down is left.
+   timed too, so a kernel that slows down is left; a call of the parallel kernels takes at most
+   TRUST times the steps they were timed over (which grow with every call), since a probe of a
+   few steps can miss the other load: on this machine with a busy loop on the other core the
+   probe once gave 142 us a step and the next call, 118 steps, 1065 us (the serial 206 us).
+
+The times are averaged over calls by their steps: a call's time holds what every call costs
+once, which a call of one step (a run's last) would show as a slow kernel.
 
 The times are kept per (kernel kind, disks, threads) for the process; the kernel not in use is
 tried again once its time is older than RETRY_SECONDS, since the load of a shared machine
@@ -39,7 +45,8 @@ PROBE_LONG = 6
 MIN_TRIAL_RUN = 512
 GAIN = 1.05               # the parallel kernels are kept only if faster by this factor
 RETRY_SECONDS = 30.0      # a kernel's time is taken again after this long
-SMOOTHING = 0.5           # weight of a new call in a kernel's (fresh) time per step
+SMOOTHING = 0.5           # at each new call, the steps timed before keep 1 - SMOOTHING of their weight
+TRUST = 2.0               # a parallel call takes at most this times the steps timed (decayed)
 
 
 @dataclass
@@ -47,6 +54,7 @@ class KernelTimes:
     """Seconds per step of each kernel ("serial", "parallel"), when each was last timed, and
     where a trial of the parallel kernels stands."""
     per_step: dict = field(default_factory=dict)
+    pool: dict = field(default_factory=dict)  # (seconds, steps), decayed, behind per_step
     timed_at: dict = field(default_factory=dict)
     blocks: dict = field(default_factory=dict)
     warm: set = field(default_factory=set)  # kernels that ran once: compiled or loaded
@@ -82,9 +90,15 @@ class KernelTimes:
                 return
             marginal = (seconds - s0) / (steps - k0)
             new = marginal if marginal > 0 else new
-        # a time older than RETRY_SECONDS is of another load: replaced, not averaged
-        old = self.per_step.get(kernel) if self.fresh(kernel, now) else None
-        self.per_step[kernel] = new if old is None else SMOOTHING * new + (1 - SMOOTHING) * old
+        # averaged with the earlier calls by steps (module docstring); a time older than
+        # RETRY_SECONDS is of another load: replaced, not averaged
+        seconds_sum, steps_sum = new * steps, float(steps)
+        if self.fresh(kernel, now):
+            old_seconds, old_steps = self.pool[kernel]
+            seconds_sum += (1 - SMOOTHING) * old_seconds
+            steps_sum += (1 - SMOOTHING) * old_steps
+        self.pool[kernel] = (seconds_sum, steps_sum)
+        self.per_step[kernel] = seconds_sum / steps_sum
         self.timed_at[kernel] = now
         self.blocks[kernel] = self.blocks.get(kernel, 0) + 1
 
@@ -113,7 +127,8 @@ def plan(times: KernelTimes, remaining: int,
     the call is timed: (kernel, cap, timed); cap == remaining outside a trial."""
     now = time.monotonic() if now is None else now
     if remaining < MIN_TRIAL_RUN and not times.trial:
-        return times.faster() or "serial", remaining, True
+        kernel = times.faster() or "serial"
+        return kernel, _trusted(times, kernel, remaining), True
     if not times.fresh("serial", now) or not times.fresh("parallel", now):
         times.trial = True
     if not times.fresh("serial", now):
@@ -126,7 +141,17 @@ def plan(times: KernelTimes, remaining: int,
             return "parallel", PRIME_STEPS, False
         return "parallel", PROBE_SHORT if times.probe == 1 else PROBE_LONG, True
     times.trial = False  # both times fresh: no trial open (also after a serial retrial)
-    return times.faster(), remaining, True
+    kernel = times.faster()
+    return kernel, _trusted(times, kernel, remaining), True
+
+
+def _trusted(times: KernelTimes, kernel: str, remaining: int) -> int:
+    """The steps the next call of ``kernel`` may take: all that remain for the serial one, at
+    most TRUST times the steps timed for the parallel ones (module docstring)."""
+    if kernel != "parallel":
+        return remaining
+    timed_steps = times.pool.get("parallel", (0.0, 0.0))[1]
+    return min(remaining, max(PROBE_LONG, int(TRUST * timed_steps)))
 
 
 _TIMES: dict = {}  # (kind, n, threads) -> KernelTimes, for the process

@@ -15,7 +15,7 @@ from granular_cli.packing import relaxed_packing
 from granular_cli.simulation import PARALLEL_MIN_PARTICLES, Simulation
 from granular_cli.state import ContactLaw
 from granular_cli.threads import (GAIN, MIN_TRIAL_RUN, PRIME_STEPS, PROBE_LONG, PROBE_SHORT,
-                                  RETRY_SECONDS, SERIAL_BLOCK_MAX, SERIAL_BLOCK_MIN,
+                                  RETRY_SECONDS, SERIAL_BLOCK_MAX, SERIAL_BLOCK_MIN, TRUST,
                                   KernelTimes, plan)
 
 LAW = ContactLaw(kn=1.0, kt=0.5, mu=1.0, gamma_n=0.1, gamma_t=0.05)
@@ -55,7 +55,8 @@ def test_a_trial_is_a_serial_block_then_a_primed_parallel_probe():
     assert plan(t, 10_000, now=0.2) == ("parallel", PROBE_LONG, True)
     t.record("parallel", 0.3 + 0.05 * PROBE_LONG, PROBE_LONG, now=0.3)
     assert t.probe == 0 and t.per_step["parallel"] == pytest.approx(0.05)
-    assert plan(t, 10_000, now=0.4) == ("parallel", 10_000, True)
+    # trusted for twice the steps timed: the long probe's
+    assert plan(t, 10_000, now=0.4) == ("parallel", TRUST * PROBE_LONG, True)
 
 
 def test_a_long_probe_cut_short_by_a_list_build_is_taken_again():
@@ -72,7 +73,7 @@ def test_a_long_probe_cut_short_by_a_list_build_is_taken_again():
 
 
 def test_the_faster_kernel_runs_the_rest_and_threads_must_gain_five_percent():
-    assert plan(timed(serial=1.0, parallel=0.5), 5000, now=1.0) == ("parallel", 5000, True)
+    assert plan(timed(serial=1.0, parallel=0.5), 5000, now=1.0) == ("parallel", TRUST * 10, True)
     # a busy machine: the parallel kernel slower than one core
     assert plan(timed(serial=1.0, parallel=1.8), 5000, now=1.0) == ("serial", 5000, True)
     # a gain below GAIN is not worth the other core
@@ -98,10 +99,49 @@ def test_the_kernel_not_in_use_is_timed_again_once_its_time_is_old():
     # the machine became idle: the new time replaces the old one ...
     t.record("parallel", 0.2 * PROBE_LONG, PROBE_LONG, now=RETRY_SECONDS + 2)
     assert t.per_step["parallel"] == pytest.approx(0.2)
-    assert plan(t, 5000, now=RETRY_SECONDS + 3) == ("parallel", 5000, True)
-    # ... and later calls within RETRY_SECONDS are averaged with it
+    assert plan(t, 5000, now=RETRY_SECONDS + 3) == ("parallel", TRUST * PROBE_LONG, True)
+    # ... and later calls within RETRY_SECONDS are averaged with it, by their steps
     t.record("parallel", 0.4, 1, now=RETRY_SECONDS + 4)
-    assert t.per_step["parallel"] == pytest.approx(0.5 * 0.4 + 0.5 * 0.2)
+    assert t.per_step["parallel"] == pytest.approx((0.5 * 0.2 * PROBE_LONG + 0.4)
+                                                   / (0.5 * PROBE_LONG + 1))
+
+
+def test_a_call_counts_by_its_steps_so_a_one_step_call_does_not_flip_the_choice():
+    """A call's time includes what every call costs once (cutting the list into bands, waking
+    the threads): spread over one step it looks slow. Seen in a run of 3000 disks: parallel
+    calls of 118-276 steps at 101-104 us a step, then the run's last call of 1 step at 333 us,
+    which made the serial kernel (206 us) look faster for the next run."""
+    t = timed(serial=2.0, parallel=1.0)
+    t.record("parallel", 1.0 * 276, 276, now=1.0)
+    t.record("parallel", 3.3, 1, now=1.0)
+    steps = 0.5 * (0.5 * 10 + 276)  # the earlier steps, each call halving their weight
+    assert t.per_step["parallel"] == pytest.approx((steps * 1.0 + 3.3) / (steps + 1))
+    assert plan(t, 5000, now=2.0)[0] == "parallel"
+    # while a long call that slows down moves the time at once
+    t.record("parallel", 2.5 * 300, 300, now=2.0)
+    assert plan(t, 5000, now=3.0)[0] == "serial"
+
+
+def test_the_parallel_calls_grow_with_the_steps_timed_so_a_busy_machine_costs_little():
+    """A probe of a few steps can miss the other load; the calls after it start short and grow
+    with the steps timed, so finding the parallel kernels slow costs one short call."""
+    t = timed(serial=1.0, parallel=0.5, at=0.0)
+    caps = []
+    for call in range(6):
+        kernel, cap, timed_call = plan(t, 100_000, now=1.0)
+        assert kernel == "parallel" and timed_call
+        caps.append(cap)
+        t.record("parallel", 0.5 * cap, cap, now=1.0)
+    assert caps[0] == TRUST * 10 and all(b > a for a, b in zip(caps, caps[1:]))
+    assert caps[-1] > 200  # a few calls on, a call of a run's length
+    # the machine turns busy: one call of that length, then serial
+    t.record("parallel", 5.0 * caps[-1], caps[-1], now=1.0)
+    assert plan(t, 100_000, now=1.0) == ("serial", 100_000, True)
+    # a trial that picks the parallel kernels on a busy machine loses one short call
+    t = timed(serial=1.0, parallel=0.5, at=0.0)
+    _, cap, _ = plan(t, 100_000, now=1.0)
+    t.record("parallel", 5.0 * cap, cap, now=1.0)
+    assert plan(t, 100_000, now=1.0)[0] == "serial" and cap * (5.0 - 1.0) <= 0.2 * MIN_TRIAL_RUN
 
 
 def test_a_trial_begun_goes_on_when_fewer_than_min_trial_run_steps_are_left():
@@ -121,9 +161,9 @@ def test_a_trial_begun_goes_on_when_fewer_than_min_trial_run_steps_are_left():
     assert plan(t, left - 3, now=0.0) == ("parallel", PROBE_LONG, True)
     t.record("parallel", 1.4, PROBE_LONG, now=0.0)  # (1.4 - 0.6) / 4 = 0.2 per step
     assert not t.trial
-    assert plan(t, left - 9, now=0.0) == ("parallel", left - 9, True)
+    assert plan(t, left - 9, now=0.0) == ("parallel", TRUST * PROBE_LONG, True)
     # the trial over, a short run does not start another
-    assert plan(t, 100, now=2 * RETRY_SECONDS) == ("parallel", 100, True)
+    assert plan(t, 100, now=2 * RETRY_SECONDS) == ("parallel", TRUST * PROBE_LONG, True)
 
 
 def test_short_runs_take_the_known_faster_kernel_or_the_serial_one():
