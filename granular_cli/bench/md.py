@@ -108,10 +108,12 @@ print(json.dumps({"import_s": t1 - t0, "first_call_s": first, "warm_call_s": sec
 
 
 def _probe_call(n: int, threads: int) -> float:
-    """The kernels of one benchmark (list build, FIRE, MD) on a small system: wall time."""
+    """The kernels of one benchmark (list build, FIRE, MD) on a small system: wall time. With
+    threads, the parallel kernels (their calls here are too short for a run to try them)."""
     state = random_packing(n, PHI, seed=0)
     t0 = time.perf_counter()
-    sim = Simulation(state, LAW, skin=SKIN, threads=threads)
+    sim = Simulation(state, LAW, skin=SKIN, threads=threads,
+                     kernels="parallel" if threads > 1 else "auto")
     sim.relax(ftol=1e-4, max_iter=30)
     sim.run_md(30, md_dt(state))
     return time.perf_counter() - t0
