@@ -394,6 +394,10 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         self._ensure_list()
         self._threads()
         self.flags[cfg.FLAG_HALF_KICK] = 0
+        # the forces are evaluated first even when current: the criterion needs their mean
+        # |f_n| (a relaxed state then takes no step), the cell's stress comes with them, and
+        # after a reset the damping of the old velocities must go
+        self.flags[cfg.FLAG_FORCES_CURRENT] = 0
         cell_state = None
         if cell is not None:
             if self.threads == 1:  # its pair kernel runs on numba's pool: one thread, as asked
@@ -403,7 +407,6 @@ class Simulation(CellMaps, Readout, SpatialOrder):
             params[cfg.CP_MASS] = CELL_MASS_OF_MEAN * float(np.mean(self.state.masses))
             params[cfg.CP_STRESS_TOL] = cell.absolute_tol(self.law)
             cell_state = (np.zeros(len(cell.targets)), params, np.zeros(4))
-            self.flags[cfg.FLAG_FORCES_CURRENT] = 0  # the stress is evaluated with the forces
         while True:
             it0 = fire[cfg.FIRE_ITERATIONS]
             if cell_state is None:

@@ -43,3 +43,21 @@ def test_relaxed_packing_is_jammed_and_frictional(relaxed):
     assert obs["P"] > 1e-3 and obs["z_nonrattler"] > 3.0
     assert np.max(np.abs(c.ft)) > 0.1 * np.max(c.fn)
     assert obs["max_force"] <= FTOL * obs["mean_fn"] + 1e-14
+
+
+def test_a_relaxed_state_relaxes_in_no_iteration_and_stays_put():
+    """Relaxing what is relaxed does nothing, whether its forces are current (a second relax
+    right after one) or were just evaluated: the criterion needs the mean |f_n|, which the
+    forces give, so they are evaluated first rather than taking a FIRE step without it."""
+    sim = Simulation(random_packing(400, 0.86), ContactLaw(kn=1.0, kt=0.5, mu=1.0))
+    first = sim.relax(ftol=FTOL)
+    assert first.converged and first.iterations > 100
+    positions, spring = sim.state.positions.copy(), sim.spring.copy()
+    for again in (lambda: None, sim.compute_forces):
+        again()
+        result = sim.relax(ftol=FTOL)
+        assert result.converged and result.iterations == 0, result
+        assert result.mean_fn == pytest.approx(first.mean_fn, rel=1e-12)
+        assert result.contacts == first.contacts
+        assert np.array_equal(sim.state.positions, positions)
+        np.testing.assert_allclose(sim.spring, spring, rtol=0, atol=1e-15)
