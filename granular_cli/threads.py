@@ -45,7 +45,7 @@ PROBE_LONG = 6
 MIN_TRIAL_RUN = 512
 GAIN = 1.05               # the parallel kernels are kept only if faster by this factor
 RETRY_SECONDS = 30.0      # a kernel's time is taken again after this long
-SMOOTHING = 0.5           # at each new call, the steps timed before keep 1 - SMOOTHING of their weight
+SMOOTHING = 0.5           # at each call the steps timed before keep 1 - SMOOTHING of their weight
 TRUST = 2.0               # a parallel call takes at most this times the steps timed (decayed)
 
 
@@ -124,7 +124,8 @@ class KernelTimes:
 def plan(times: KernelTimes, remaining: int,
          now: float | None = None) -> tuple[str, int, bool]:
     """The kernel for the next call, the most steps it may take before it returns, and whether
-    the call is timed: (kernel, cap, timed); cap == remaining outside a trial."""
+    the call is timed: (kernel, cap, timed); outside a trial cap == remaining for the serial
+    kernel and at most TRUST times the steps timed for the parallel ones."""
     now = time.monotonic() if now is None else now
     if remaining < MIN_TRIAL_RUN and not times.trial:
         kernel = times.faster() or "serial"
