@@ -54,7 +54,7 @@ class KernelTimes:
     """Seconds per step of each kernel ("serial", "parallel"), when each was last timed, and
     where a trial of the parallel kernels stands."""
     per_step: dict = field(default_factory=dict)
-    pool: dict = field(default_factory=dict)  # (seconds, steps), decayed, behind per_step
+    weight: dict = field(default_factory=dict)  # the steps (decayed) behind each per_step
     timed_at: dict = field(default_factory=dict)
     blocks: dict = field(default_factory=dict)
     warm: set = field(default_factory=set)  # kernels that ran once: compiled or loaded
@@ -94,10 +94,10 @@ class KernelTimes:
         # RETRY_SECONDS is of another load: replaced, not averaged
         seconds_sum, steps_sum = new * steps, float(steps)
         if self.fresh(kernel, now):
-            old_seconds, old_steps = self.pool[kernel]
-            seconds_sum += (1 - SMOOTHING) * old_seconds
-            steps_sum += (1 - SMOOTHING) * old_steps
-        self.pool[kernel] = (seconds_sum, steps_sum)
+            old_steps = (1 - SMOOTHING) * self.weight[kernel]
+            seconds_sum += old_steps * self.per_step[kernel]
+            steps_sum += old_steps
+        self.weight[kernel] = steps_sum
         self.per_step[kernel] = seconds_sum / steps_sum
         self.timed_at[kernel] = now
         self.blocks[kernel] = self.blocks.get(kernel, 0) + 1
@@ -151,7 +151,7 @@ def _trusted(times: KernelTimes, kernel: str, remaining: int) -> int:
     most TRUST times the steps timed for the parallel ones (module docstring)."""
     if kernel != "parallel":
         return remaining
-    timed_steps = times.pool.get("parallel", (0.0, 0.0))[1]
+    timed_steps = times.weight.get("parallel", 0.0)
     return min(remaining, max(PROBE_LONG, int(TRUST * timed_steps)))
 
 
