@@ -64,12 +64,21 @@ class PairLaw:
         one set of twins per law and process)."""
         return kernel
 
+    def kernels(self, frictional: bool, damped: bool):
+        """(md_run, fire_run, fire_cell_run) of engine/kernels.py compiled with this law's pair
+        force and these flags (made once per process)."""
+        key = (bool(frictional), bool(damped))
+        if key not in self._flagged:
+            from .engine import kernels
+            from .engine.specialise import with_flags
+            self._flagged[key] = tuple(
+                with_flags(self.specialise(k), *key)
+                for k in (kernels.md_run, kernels.fire_run, kernels.fire_cell_run))
+        return self._flagged[key]
+
     @cached_property
-    def kernels(self):
-        """(md_run, fire_run): the integrator kernels compiled with this law's pair force."""
-        from .engine.fire import _fire_run
-        from .engine.integrate import _md_run
-        return self.specialise(_md_run), self.specialise(_fire_run)
+    def _flagged(self) -> dict:
+        return {}
 
     def factor(self, law, overlap, ai, aj) -> np.ndarray:
         """The factor of every force of the Hookean law (ones for Hooke)."""

@@ -68,7 +68,8 @@ def _task(task: str, law: ContactLaw):
         return _contacts, contacts_arguments(law)
     if task not in ("fire-serial", "fire-parallel"):
         raise ValueError(f"precompile: no task {task!r}")
-    return law.model.kernels[1], fire_arguments(law, task == "fire-parallel")
+    return (law.model.kernels(law.frictional, law.damped)[1],
+            fire_arguments(law, task == "fire-parallel"))
 
 
 def _signature(args: tuple) -> tuple:

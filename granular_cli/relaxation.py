@@ -102,26 +102,3 @@ class CellControl:
     def absolute_tol(self, law: ContactLaw) -> float:
         scale = float(np.max(np.abs(self.targets)))
         return self.stress_tol * (scale if scale > 0 else STRESS_FLOOR * law.kn)
-
-
-_CELL_KERNELS: dict = {}  # law name -> FIRE with the cell compiled with its pair force
-
-
-def _fire_cell_kernel(law: ContactLaw):
-    """``engine.fire._fire_cell_run`` for the law: Hooke's, or its twin with the law's pair
-    force (``engine.specialise``, as ``law.model.kernels`` does for the other integrators)."""
-    name = getattr(law, "name", "hooke")
-    if name not in _CELL_KERNELS:
-        from .engine import forces
-        from .engine.fire import _fire_cell_run
-
-        kernel = _fire_cell_run
-        if name != "hooke":
-            from .engine.specialise import specialise
-
-            kernel = specialise(_fire_cell_run,
-                                {forces._pair_force: getattr(forces, f"_pair_force_{name}")},
-                                f"_{name}")
-        _CELL_KERNELS[name] = kernel
-    return _CELL_KERNELS[name]
-

@@ -23,7 +23,7 @@ from .errors import SimulationError  # noqa: F401 (defined there so the CLI need
 from .readout import Readout, rattlers  # noqa: F401 (part of this module's API)
 from .relabel import SpatialOrder, resort_enabled
 from .relaxation import (CELL_MASS_OF_MEAN, STRESS_FLOOR, CellControl,  # noqa: F401
-                         FireParams, RelaxResult, _STATUS, _fire_cell_kernel)
+                         FireParams, RelaxResult, _STATUS)
 from .timestep import stability_dt, stability_formula  # noqa: F401 (part of this module's API)
 from .timestep import design_factor, reference_stiffness
 from . import precompile, threads
@@ -121,7 +121,8 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         self.spring = np.zeros(0)
         self._law_array = law.as_array()
         # the integrators compiled with the law's pair force (laws.py: Hooke's _md_run, _fire_run)
-        self._md_kernel, self._fire_kernel = law.model.kernels
+        self._md_kernel, self._fire_kernel, self._fire_cell_kernel = law.model.kernels(
+            law.frictional, law.damped)
         self.force_evaluations = 0
         self._rebuild(from_state=True)
 
@@ -449,7 +450,7 @@ class Simulation(CellMaps, Readout, SpatialOrder):
                                                 self.state.n)
             pair_f = np.zeros((len(self.nlist.nbr), 3))
         cell_v, params, sigma = cell_state
-        status = _fire_cell_kernel(self.law)(
+        status = self._fire_cell_kernel(
             max_iter, ftol, ftol_abs, fire, fire_params, particles, vlist, box, law, frictional,
             damped, parallel, inc_start, inc_entries, pair_f, flags, out, cell.directions,
             cell.targets, cell_v, params, sigma)

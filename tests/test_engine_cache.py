@@ -1,6 +1,7 @@
 """The numba cache: kernels loaded from it in a new process must run (numba issue #8578).
 
-A cached kernel (``_md_run``, ``_fire_run``) that calls a ``parallel=True`` one, compiled in a
+A cached kernel (``kernels.md_run``, ``kernels.fire_run``, as a law's flags twin them) that
+calls a ``parallel=True`` one, compiled in a
 process where its callees came from the cache, is stored without the hook that starts numba's
 threading layer on load; the next process that loads it segfaulted on the first call. Which
 process compiles what is an accident of history (two sessions sharing a checkout hit it), so the
@@ -29,7 +30,7 @@ sim.relax(ftol=1e-3, max_iter=50)
 print("ok", bool(np.isfinite(sim.force).all()))
 """
 
-OUTER = ("integrate._md_run-", "fire._fire_run-")
+OUTER = ("kernels.md_run_", "kernels.fire_run_")  # the entry points, twinned per law flags
 
 
 def _run(env):
@@ -52,10 +53,10 @@ def test_kernels_compiled_against_cached_callees_run_from_the_cache(tmp_path):
         for f in private.iterdir():
             if f.name.startswith(OUTER):
                 f.unlink()
-    # compiles _md_run and _fire_run against callees loaded from the cache, and caches them
+    # compiles the entry points against callees loaded from the cache, and caches them
     second = _run(env)
     assert second.returncode == 0, second.stderr
-    assert list(private.glob("integrate._md_run-*.nbi")), "the kernel was not cached"
+    assert list(private.glob("kernels.md_run_*.nbi")), "the kernel was not cached"
     # loads those entries from the cache: this process segfaulted (return code -11)
     third = _run(env)
     assert third.returncode == 0, f"return code {third.returncode}: {third.stderr[-2000:]}"

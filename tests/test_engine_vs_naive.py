@@ -9,6 +9,7 @@ feed a slip to the kernel; a short MD run checks that the integrator feeds the s
 import numpy as np
 import pytest
 
+from granular_cli.engine._config import ENTRY_CHUNK
 from granular_cli.simulation import Simulation
 from granular_cli.packing import random_packing
 from granular_cli.state import ContactLaw, State
@@ -104,6 +105,26 @@ def test_tiny_box_with_many_images(law_name, n):
         multi += sum(pairs.count(p) > 1 for p in set(pairs) if p[0] != p[1])
         self_images += sum(p[0] == p[1] for p in pairs)
     assert multi > 0 and self_images > 0  # the configurations did exercise what they are for
+
+
+def test_rows_longer_than_a_chunk_of_the_pair_pass():
+    # a large disk ringed by a thousand small ones that overlap its rim: its row of the list
+    # holds more entries than two chunks of the pair pass, so its sums continue across chunks
+    law = LAWS["frictional_damped"]
+    rng = np.random.default_rng(7)
+    box = np.array([60.0, 60.0])
+    big = 20.0
+    angle = rng.uniform(0.0, 2.0 * np.pi, 1000)
+    dist = big + rng.uniform(-0.5, 0.3, 1000)
+    ring = np.c_[30.0 + dist * np.cos(angle), 30.0 + dist * np.sin(angle)]
+    x = np.vstack([[30.0, 30.0], ring, rng.uniform(0.0, 1.0, (100, 2)) * box])
+    radii = np.concatenate([[big], rng.uniform(0.4, 0.6, 1100)])
+    state, springs, disp, dtheta = _randomise(State.from_radii(x, radii, box), law, rng)
+    ref = compare_with_naive(state, law, springs, disp, dtheta)
+    rows = np.diff(Simulation(state.copy(), law).nlist.row_start)
+    assert rows.max() > 2 * ENTRY_CHUNK
+    assert sum(1 for k in ref["contacts"] if 0 in k[:2]) > 2 * ENTRY_CHUNK  # the large disk's
+    assert 10 < len(ref["sliding"]) < len(ref["contacts"]) - 10
 
 
 def test_hand_made_pairs_across_corners_and_edges():

@@ -348,14 +348,37 @@ def test_serial_and_parallel_are_bitwise_the_same(twins):
 
 
 def test_the_hookean_kernels_are_untouched_by_the_hertz_ones():
-    # a law is a separate specialisation of the integrators (engine/specialise.py): Hooke runs
-    # the very functions it always ran, Hertz-Mindlin twins of them
+    # a law is a separate specialisation of the integrators (engine/specialise.py): Hooke's
+    # entry points call the very functions they always called, Hertz-Mindlin's twins of them
+    from granular_cli.engine import kernels
     from granular_cli.engine.fire import _fire_run
     from granular_cli.engine.integrate import _md_run
-    assert ContactLaw().model.kernels == (_md_run, _fire_run)
-    md, fire = hertz().model.kernels
-    assert md is not _md_run and fire is not _fire_run
-    assert md.py_func.__code__ is _md_run.py_func.__code__  # the same source, another compile
+    md, fire, _ = ContactLaw().model.kernels(True, True)
+    assert md.py_func.__code__ is kernels.md_run.py_func.__code__
+    assert md.py_func.__globals__["_md_run"] is _md_run
+    assert fire.py_func.__globals__["_fire_run"] is _fire_run
+    hmd, hfire, _ = hertz().model.kernels(True, True)
+    assert hmd.py_func.__globals__["_md_run"] is not _md_run
+    assert hfire.py_func.__globals__["_fire_run"] is not _fire_run
+    # the same source, another compile
+    assert hmd.py_func.__globals__["_md_run"].py_func.__code__ is _md_run.py_func.__code__
+
+
+def test_each_pair_of_law_flags_has_its_own_kernels_which_refuse_other_flags():
+    # the flags (frictional, damped) are constants of the kernels (engine/kernels.py): each pair
+    # is made once per law, and a kernel called with a law of other flags stops at once
+    law = ContactLaw(kn=1.0, kt=0.5, mu=0.5)
+    assert (law.frictional, law.damped) == (True, False)
+    md = law.model.kernels(True, False)[0]
+    assert law.model.kernels(True, False)[0] is md
+    other = law.model.kernels(False, False)[0]
+    assert other is not md
+    assert (other.py_func.__globals__["FRICTIONAL"], other.py_func.__globals__["DAMPED"]) == (
+        False, False)
+    sim = Simulation(random_packing(40, 0.9, seed=3), law)
+    sim.run_md(2)
+    with pytest.raises(ValueError, match="flags other than its own"):
+        other(1, 0.01, 0.0, *sim._kernel_args(False))
 
 
 # -- the stability bound ---------------------------------------------------------------------------

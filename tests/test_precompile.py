@@ -91,11 +91,11 @@ def test_a_failing_helper_is_waited_for_and_ignored():
 COLD = """
 import sys
 from granular_cli import precompile
-from granular_cli.engine.fire import _fire_run
 from granular_cli.packing import random_packing
 from granular_cli.simulation import Simulation
 from granular_cli.state import ContactLaw
 law = ContactLaw(kn=1.0, kt=0.5, mu=1.0)
+_fire_run = law.model.kernels(law.frictional, law.damped)[1]
 assert not precompile.cached("fire-serial", law), "the cache is not empty"
 tasks = precompile.start(law)
 sim = Simulation(random_packing(60, 0.9, seed=2), law)

@@ -22,7 +22,9 @@ is kicked and moved right after its row, and the largest displacement since the 
 taken on the way. Within a call the slips are ``dt v``, read from the velocities (the force
 kernels take ``c = dt``); ``disp`` is written only when the kernel returns with forces pending.
 The reduced masses of the list entries are computed once per call. A non-finite velocity stops
-the run at the end of the pass in which it appeared.
+the run at the end of the pass in which it appeared. The pass of a whole step (evaluate, close,
+drift) is compiled apart with those as constants (``_step_rows``), and the law's flags come as
+constants from engine/kernels.py.
 
 On threads, when the disks are in spatial order (few pairs across the borders, at most
 ``BAND_BORDER_MAX`` of the entries; a caller's re-sorting keeps them so): the rows are cut into
@@ -46,6 +48,24 @@ from .forces import (_advance_one, _band_forces, _bands, _pair_forces_parallel, 
 from .neighbors import _cell_order, _storage_list, affine_map
 
 
+@njit(**JIT)
+def _step_rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
+               kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque, evaluate,
+               closing, drift, mass, inertia, x0, lam_x, lam_y, lam_xy, dt, damping, band_f,
+               q_lo, in_k, in_q, u_lo, u_hi):
+    """``forces._rows`` (the same arguments), compiled apart for the pass of nearly every step
+    (``evaluate``, ``closing`` and ``drift`` all set) with those as constants."""
+    if evaluate and closing and drift:
+        return _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth,
+                     c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque, True,
+                     True, True, mass, inertia, x0, lam_x, lam_y, lam_xy, dt, damping, band_f,
+                     q_lo, in_k, in_q, u_lo, u_hi)
+    return _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth, c,
+                 kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque, evaluate,
+                 closing, drift, mass, inertia, x0, lam_x, lam_y, lam_xy, dt, damping, band_f,
+                 q_lo, in_k, in_q, u_lo, u_hi)
+
+
 @njit(**JIT_PARALLEL)
 def _band_steps(bounds, q_start, u_start, x, v, w, radii, meff, box, row_start, nbr, shift,
                 spring, du, dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force,
@@ -56,12 +76,12 @@ def _band_steps(bounds, q_start, u_start, x, v, w, radii, meff, box, row_start, 
     the bands' borders must be in ``band_f`` already (forces._band_forces). One array-taking
     call per band and step: its reference counting costs nothing next to the band's rows."""
     for b in numba.prange(bounds.shape[0] - 1):
-        _, _, finite, d2max = _rows(bounds[b], bounds[b + 1], x, v, w, radii, meff, box,
-                                    row_start, nbr, shift, spring, du, dth, c, kn, kt, mu,
-                                    gamma_n, gamma_t, frictional, damped, force, torque,
-                                    evaluate, closing, drift, mass, inertia, x0, lam_x, lam_y,
-                                    lam_xy, dt, damping, band_f, q_start[b], in_k, in_q,
-                                    u_start[b], u_start[b + 1])
+        _, _, finite, d2max = _step_rows(bounds[b], bounds[b + 1], x, v, w, radii, meff, box,
+                                         row_start, nbr, shift, spring, du, dth, c, kn, kt, mu,
+                                         gamma_n, gamma_t, frictional, damped, force, torque,
+                                         evaluate, closing, drift, mass, inertia, x0, lam_x,
+                                         lam_y, lam_xy, dt, damping, band_f, q_start[b], in_k,
+                                         in_q, u_start[b], u_start[b + 1])
         band_out[b, 0] = finite
         band_out[b, 1] = d2max
 
@@ -161,12 +181,13 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
         d2max = 0.0
         if pair_f is None:
             if evaluated or closing or drift:
-                _, _, finite, d2max = _rows(zero, n, x, v, w, radii, meff, box, row_start, nbr,
-                                            shift, spring, du, dth, c, kn, kt, mu, gamma_n,
-                                            gamma_t, frictional, damped, force, torque,
-                                            evaluated, closing, drift, mass, inertia, x0, lam_x,
-                                            lam_y, lam_xy, dt, background_damping, band_f, zero,
-                                            in_k, in_q, zero, zero)
+                _, _, finite, d2max = _step_rows(zero, n, x, v, w, radii, meff, box, row_start,
+                                                 nbr, shift, spring, du, dth, c, kn, kt, mu,
+                                                 gamma_n, gamma_t, frictional, damped, force,
+                                                 torque, evaluated, closing, drift, mass,
+                                                 inertia, x0, lam_x, lam_y, lam_xy, dt,
+                                                 background_damping, band_f, zero, in_k, in_q,
+                                                 zero, zero)
         elif banded:
             if evaluated:
                 _band_forces(band_p, band_i, x, v, w, radii, meff, box, nbr, shift, spring, du,

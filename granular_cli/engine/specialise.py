@@ -49,15 +49,28 @@ def specialise(kernel: Dispatcher, swap: dict, suffix: str, _memo: dict | None =
     if not replaced:
         memo[id(kernel)] = kernel
         return kernel
+    compiled = _twin(kernel, replaced, suffix)
+    memo[id(kernel)] = compiled
+    return compiled
+
+
+def with_flags(kernel: Dispatcher, frictional: bool, damped: bool) -> Dispatcher:
+    """A copy of an entry point of engine/kernels.py (or of its twin for another law) with its
+    constants ``FRICTIONAL``, ``DAMPED`` set to these values, compiled and cached apart."""
+    suffix = f"_f{int(frictional)}d{int(damped)}"
+    return _twin(kernel, {"FRICTIONAL": bool(frictional), "DAMPED": bool(damped)}, suffix)
+
+
+def _twin(kernel: Dispatcher, names: dict, suffix: str) -> Dispatcher:
+    """``kernel``'s function with the module globals ``names`` replaced, under its name plus
+    ``suffix``, jitted with its options."""
     f = kernel.py_func
     scope = dict(f.__globals__)
-    scope.update(replaced)
+    scope.update(names)
     copy = types.FunctionType(f.__code__, scope, f.__name__ + suffix, f.__defaults__,
                               f.__closure__)
     copy.__qualname__ = f.__qualname__ + suffix
     copy.__doc__ = f.__doc__
     copy.__module__ = f.__module__
     options = {k: v for k, v in kernel.targetoptions.items() if k != "nopython"}
-    compiled = njit(cache=True, **options)(copy)
-    memo[id(kernel)] = compiled
-    return compiled
+    return njit(cache=True, **options)(copy)
