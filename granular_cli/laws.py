@@ -139,11 +139,12 @@ class HertzMindlin(PairLaw):
         self._twins: dict = {}  # engine/specialise.py's memo: each function twinned once
 
     def specialise(self, kernel):
-        from .engine.forces import _pair_force, _pair_force_hertz_mindlin
+        from .engine import forces
         from .engine.specialise import specialise
 
-        return specialise(kernel, {_pair_force: _pair_force_hertz_mindlin}, "_hertz_mindlin",
-                          self._twins)
+        swap = {forces._pair_force: forces._pair_force_hertz_mindlin,
+                forces._law_reads_radii: forces._law_reads_radii_hertz_mindlin}
+        return specialise(kernel, swap, "_hertz_mindlin", self._twins)
 
     def factor(self, law, overlap, ai, aj):
         # the engine's arithmetic (contact.hertz_factor), so that the forces agree bit for bit

@@ -81,6 +81,18 @@ def _pair_force_hertz_mindlin(dx, dy, r2, rs, ai, aj, m_eff, dvx, dvy, rwi, rwj,
     return -fn * nx - ft * ny, -fn * ny + ft * nx, ft, fn, s
 
 
+@njit(inline="always", **JIT)
+def _law_reads_radii():
+    """Whether the pair law reads the two radii, not only their sum: not Hooke's (the
+    Hertz-Mindlin twins call ``_law_reads_radii_hertz_mindlin`` instead)."""
+    return False
+
+
+@njit(inline="always", **JIT)
+def _law_reads_radii_hertz_mindlin():
+    return True
+
+
 @njit(**JIT)
 def _pair_meff(mass, row_start, nbr, damped):
     """Reduced mass ``m_i m_j / (m_i + m_j)`` of every list entry, once per list; empty when
@@ -145,8 +157,8 @@ def _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, 
     ``evaluate``) and, as soon as a particle's force is complete, velocity Verlet's kicks and
     drift of it (``closing``, ``drift``: integrate.py). Returns (touching pairs, sum of |f_n|,
     sum of the closing-kicked velocities, largest squared displacement ``|x - M x0|^2``, ``M =
-    [[lam_x, lam_xy], [0, lam_y]]``); the sum of |f_n| only from a pass that does not move
-    (0 otherwise: the integrators do not use it).
+    [[lam_x, lam_xy], [0, lam_y]]``); the touching pairs and the sum of |f_n| only from a pass
+    that does not move (0 otherwise: the integrators do not use them).
 
     Every partner follows its row (``j >= i``), so a particle's force is complete after its own
     row, and nothing of it is read by a later row: it can move at once. Its sums are the
@@ -271,7 +283,7 @@ def _pair_pass(p0, ne, buf, meff, spring, kn, kt, mu, gamma_n, gamma_t, friction
                sums):
     """The pair law on the ``ne`` entries from ``p0`` in the buffer (``_rows``): their forces,
     zeros for those that do not touch, and their new springs (an entry with ``rs < 0`` is
-    evaluated elsewhere: its spring stays). Returns the number touching."""
+    evaluated elsewhere: its spring stays). Returns the number touching if ``sums``, else 0."""
     touching = 0
     for e in range(ne):  # unsigned (p0, ne): no wrap-around of negative indices
         p = p0 + e
@@ -285,7 +297,8 @@ def _pair_pass(p0, ne, buf, meff, spring, kn, kt, mu, gamma_n, gamma_t, friction
                                         buf[_RTHJ, e], s0, kn, kt, mu, gamma_n, gamma_t,
                                         frictional, damped)
         touch = not r2 >= rs * rs  # (a nan r2 touches: its forces stay nan)
-        touching += touch
+        if sums:
+            touching += touch
         buf[_FX, e] = fx if touch else 0.0
         buf[_FY, e] = fy if touch else 0.0
         buf[_FT, e] = ft if touch else 0.0
@@ -327,8 +340,9 @@ def _pair_inputs(p0, p1, row, hi, x, v, w, radii, box, row_start, nbr, shift, du
             buf[_DX, e] = x[j, 0] + shift[p, 0] * lx + shift[p, 1] * xy - xi
             buf[_DY, e] = x[j, 1] + shift[p, 1] * ly - yi
             buf[_RS, e] = ai + aj
-            buf[_AI, e] = ai
-            buf[_AJ, e] = aj
+            if _law_reads_radii():
+                buf[_AI, e] = ai
+                buf[_AJ, e] = aj
             if damped:
                 buf[_DVX, e] = v[j, 0] - vxi
                 buf[_DVY, e] = v[j, 1] - vyi
