@@ -44,11 +44,20 @@ print(json.dumps({"wall_ns": per * (w1 - w0), "cpu_ns": per * (c1 - c0)}))
 """
 
 
+CHECK = r"""
+import granular_cli, os
+assert os.path.samefile(os.path.dirname(os.path.dirname(granular_cli.__file__)), sys.argv[6]), \
+    f"imported {granular_cli.__file__}, not the tree {sys.argv[6]}"
+"""
+
+
 def run(tree: str, args) -> dict:
     env = dict(os.environ, PYTHONPATH=tree)
-    out = subprocess.run([sys.executable, "-c", RUN, str(args.n), str(args.steps),
-                          str(args.threads), args.kernels, args.resort],
-                         env=env, capture_output=True, text=True, check=True)
+    # run in the tree: ``python -c`` puts the working directory first on sys.path, so a child
+    # started elsewhere would import the checkout it was started in (both trees the same)
+    out = subprocess.run([sys.executable, "-c", RUN + CHECK, str(args.n), str(args.steps),
+                          str(args.threads), args.kernels, args.resort, tree],
+                         env=env, capture_output=True, text=True, check=True, cwd=tree)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
