@@ -315,17 +315,20 @@ def _pair_inputs(p0, p1, row, hi, x, v, w, radii, box, row_start, nbr, shift, du
     """The inputs of the pair law for the entries ``p0:p1`` (``p0`` in row ``row``) into
     ``buf`` at ``p - p0``; for those to partners beyond ``hi`` (evaluated elsewhere) inputs that
     touch nothing and keep their springs. Returns the row of entry ``p1``."""
+    # flat views: the index 2 k + c skips the row stride each [k, c] would load
+    x_f, v_f, du_f = x.reshape(x.size), v.reshape(v.size), du.reshape(du.size)
+    shift_f = shift.reshape(shift.size)
     lx, ly, xy = box[0], box[1], box[2]
     while True:
         row_end = np.uint64(row_start[row + 1])
-        xi, yi, ai = x[row, 0], x[row, 1], radii[row]
+        xi, yi, ai = x_f[2 * row], x_f[2 * row + 1], radii[row]
         vxi = vyi = rwi = dxi = dyi = rthi = 0.0
         if damped:
-            vxi, vyi = v[row, 0], v[row, 1]
+            vxi, vyi = v_f[2 * row], v_f[2 * row + 1]
             if frictional:
                 rwi = ai * w[row]
         if frictional:
-            dxi, dyi = c * du[row, 0], c * du[row, 1]
+            dxi, dyi = c * du_f[2 * row], c * du_f[2 * row + 1]
             rthi = ai * (c * dth[row])
         for p in range(max(np.uint64(row_start[row]), p0), min(row_end, p1)):
             j = nbr[p]
@@ -337,21 +340,21 @@ def _pair_inputs(p0, p1, row, hi, x, v, w, radii, box, row_start, nbr, shift, du
                 buf[_RS, e] = -1.0
                 continue
             aj = radii[j]
-            buf[_DX, e] = x[j, 0] + shift[p, 0] * lx + shift[p, 1] * xy - xi
-            buf[_DY, e] = x[j, 1] + shift[p, 1] * ly - yi
+            buf[_DX, e] = x_f[2 * j] + shift_f[2 * p] * lx + shift_f[2 * p + 1] * xy - xi
+            buf[_DY, e] = x_f[2 * j + 1] + shift_f[2 * p + 1] * ly - yi
             buf[_RS, e] = ai + aj
             if _law_reads_radii():
                 buf[_AI, e] = ai
                 buf[_AJ, e] = aj
             if damped:
-                buf[_DVX, e] = v[j, 0] - vxi
-                buf[_DVY, e] = v[j, 1] - vyi
+                buf[_DVX, e] = v_f[2 * j] - vxi
+                buf[_DVY, e] = v_f[2 * j + 1] - vyi
                 if frictional:
                     buf[_RWI, e] = rwi
                     buf[_RWJ, e] = aj * w[j]
             if frictional:
-                buf[_DUX, e] = c * du[j, 0] - dxi
-                buf[_DUY, e] = c * du[j, 1] - dyi
+                buf[_DUX, e] = c * du_f[2 * j] - dxi
+                buf[_DUY, e] = c * du_f[2 * j + 1] - dyi
                 buf[_RTHI, e] = rthi
                 buf[_RTHJ, e] = aj * (c * dth[j])
         if row_end > p1:
