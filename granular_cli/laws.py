@@ -139,11 +139,11 @@ class HertzMindlin(PairLaw):
         self._twins: dict = {}  # engine/specialise.py's memo: each function twinned once
 
     def specialise(self, kernel):
-        from .engine import forces
+        from .engine import forces, rows
         from .engine.specialise import specialise
 
         swap = {forces._pair_force: forces._pair_force_hertz_mindlin,
-                forces._law_reads_radii: forces._law_reads_radii_hertz_mindlin}
+                rows._law_reads_radii: rows._law_reads_radii_hertz_mindlin}
         return specialise(kernel, swap, "_hertz_mindlin", self._twins)
 
     def factor(self, law, overlap, ai, aj):

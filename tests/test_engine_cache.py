@@ -47,7 +47,7 @@ def test_kernels_compiled_against_cached_callees_run_from_the_cache(tmp_path):
     for f in (Path(KERNEL_CACHE) / subpath).glob("*.nb[ic]"):
         if not f.name.startswith(OUTER):
             shutil.copy2(f, private / f.name)
-    if not list(private.glob("forces._rows-*.nbi")):
+    if not list(private.glob("rows._rows-*.nbi")):
         warm = _run(env)  # a cold checkout: compile every kernel once
         assert warm.returncode == 0, warm.stderr
         for f in private.iterdir():

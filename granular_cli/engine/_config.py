@@ -66,7 +66,7 @@ JIT_PARALLEL = dict(JIT, parallel=True)
 
 # Number of chunks the parallel per-particle passes are cut into (many more than threads).
 PARALLEL_CHUNKS = 64
-# List entries per chunk of the serial pair pass (forces._rows), whose buffer holds 17 numbers
+# List entries per chunk of the serial pair pass (rows._rows), whose buffer holds 17 numbers
 # per entry (52 kB, in L2). At N = 3000 (ns per particle-step): 128 57.0, 192 56.1, 384 55.0,
 # 768 55.3, 1536 112 (the buffer no longer in L2).
 ENTRY_CHUNK = 384

@@ -41,7 +41,8 @@ from ._config import (CP_LENGTH, CP_MASS, CP_STRESS_TOL, OUT_STRESS_RESIDUAL,
                       LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, OUT_CONTACTS, OUT_MEAN_FN, OUT_RESIDUAL,
                       PARALLEL_CHUNKS, STATUS_CONVERGED, STATUS_MAX_ITER, STATUS_NONFINITE,
                       STATUS_REBUILD, STATUS_STALLED, njit, twin)
-from .forces import _affine_slip, _forces_parallel, _forces_serial, _pair_meff
+from .forces import _affine_slip, _forces_parallel, _pair_meff
+from .rows import _forces_serial
 from .neighbors import affine_map
 
 

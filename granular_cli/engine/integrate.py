@@ -17,7 +17,7 @@ Rotations (and the slip ``dtheta``) are integrated only when the contact law is 
 How velocity Verlet does it, with the same arithmetic: the half list has every partner after
 its row (``j >= i``), so a particle's force is complete once its own row is done and no later
 row reads it. The force evaluation, the closing half kick of a step, the opening half kick of
-the next and the drift are therefore one pass over the rows (``forces._rows``): each particle
+the next and the drift are therefore one pass over the rows (``rows._rows``): each particle
 is kicked and moved right after its row, and the largest displacement since the list build is
 taken on the way. Within a call the slips are ``dt v``, read from the velocities (the force
 kernels take ``c = dt``); ``disp`` is written only when the kernel returns with forces pending.
@@ -43,8 +43,8 @@ import numpy as np
 from ._config import (BAND_BORDER_MAX, FLAG_FORCES_CURRENT, FLAG_HALF_KICK, JIT, JIT_PARALLEL,
                       LAW_GAMMA_N, LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, PARALLEL_CHUNKS,
                       STATUS_DONE, STATUS_NONFINITE, STATUS_REBUILD, njit)
-from .forces import (_advance_one, _band_forces, _bands, _pair_forces_parallel, _pair_meff,
-                     _rows)
+from .forces import _band_forces, _bands, _pair_forces_parallel, _pair_meff
+from .rows import _advance_one, _rows
 from .neighbors import _cell_order, _storage_list, affine_map
 
 
@@ -53,7 +53,7 @@ def _step_rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring,
                kn, kt, mu, gamma_n, gamma_t, frictional, damped, force, torque, evaluate,
                closing, drift, mass, inertia, x0, lam_x, lam_y, lam_xy, dt, damping, band_f,
                q_lo, in_k, in_q, u_lo, u_hi):
-    """``forces._rows`` (the same arguments), compiled apart for the pass of nearly every step
+    """``rows._rows`` (the same arguments), compiled apart for the pass of nearly every step
     (``evaluate``, ``closing`` and ``drift`` all set) with those as constants."""
     if evaluate and closing and drift:
         return _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, dth,

@@ -3,7 +3,7 @@
 ``frictional`` and ``damped`` decide which terms of the pair law and which integrated variables
 exist. Passed as values, every kernel below would carry the branches of all four combinations;
 as the compile-time constants ``FRICTIONAL`` and ``DAMPED`` of these entry points, each
-combination compiles its own kernels, and the pair law's loop (``forces._pair_pass``) runs on
+combination compiles its own kernels, and the pair law's loop (``rows._pair_pass``) runs on
 vectors of entries. ``specialise.with_flags`` makes the copy of an entry point for one pair of
 values (``laws.PairLaw.kernels``); the kernels it reaches are compiled for those values only
 when a law with them runs. An entry point refuses flags other than its own.

@@ -1,7 +1,7 @@
 """Kernels for another pair law: twins of a compiled call chain with one function swapped.
 
 The integrators reach the pair law through jitted calls that numba resolves by global name when
-it compiles them: ``integrate._md_run -> _md_loop -> forces._rows -> _pair_force`` (and
+it compiles them: ``integrate._md_run -> _md_loop -> rows._rows -> _pair_force`` (and
 the parallel and FIRE chains alike). ``specialise(kernel, {old: new}, suffix)`` returns a twin of
 ``kernel`` in which every call to ``old``, direct or further down the chain, goes to ``new``:
 each function of the chain that reaches ``old`` is copied (its code, with its module's globals
