@@ -120,7 +120,7 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         self.nlist = NeighborList(self.skin)
         self.spring = np.zeros(0)
         self._law_array = law.as_array()
-        # the integrators compiled with the law's pair force (laws.py: Hooke's _md_run, _fire_run)
+        # the integrators compiled with the law's pair force and flags (laws.PairLaw.kernels)
         self._md_kernel, self._fire_kernel, self._fire_cell_kernel = law.model.kernels(
             law.frictional, law.damped)
         self.force_evaluations = 0

@@ -67,8 +67,9 @@ JIT_PARALLEL = dict(JIT, parallel=True)
 # Number of chunks the parallel per-particle passes are cut into (many more than threads).
 PARALLEL_CHUNKS = 64
 # List entries per chunk of the serial pair pass (rows._rows), whose buffer holds 17 numbers
-# per entry (52 kB, in L2). At N = 3000 (ns per particle-step): 128 57.0, 192 56.1, 384 55.0,
-# 768 55.3, 1536 112 (the buffer no longer in L2).
+# per entry (52 kB, in L2). MD at N = 3000, ns per particle-step: 256 53.4, 320 52.7, 384 52.6,
+# 400 51.8, 448 52.2. Not a multiple of 512: buffer rows 4 kB apart alias in the load-store
+# unit (512: 89 ns, 1536: 112 ns).
 ENTRY_CHUNK = 384
 # Parallel MD runs on one band of the rows per thread, in place, when at most this fraction of
 # the list's entries cross the bands' borders (those are evaluated serially first: a fraction f
