@@ -13,6 +13,10 @@ of the parallel kernels is kept short, since on a busy machine every step of it 
    what every call costs once (cutting the list into bands, or the copy into cell order when
    the disks are not in spatial order: once per list build in a real run, but several steps
    in a probe);
+   A probe that finds the parallel kernels slower, but by less than CONFIRM_BELOW, is taken
+   once more at once, and the faster of the two counts: on this machine, idle, one run in
+   twelve at 3000 disks timed them at twice their time (a hiccup in a call of a few steps)
+   and ran serially. A busy machine makes them slower by more, and is not probed twice;
 3. the rest on the faster, the parallel kernels only if faster by GAIN. Every later call is
    timed too, so a kernel that slows down is left; a call of the parallel kernels takes at most
    TRUST times the steps they were timed over (which grow with every call), since a probe of a
@@ -44,6 +48,7 @@ PROBE_SHORT = 2           # the two timed parallel calls of a trial
 PROBE_LONG = 6
 MIN_TRIAL_RUN = 512
 GAIN = 1.05               # the parallel kernels are kept only if faster by this factor
+CONFIRM_BELOW = 1.5       # a probe slower than serial by less than this is taken again
 RETRY_SECONDS = 30.0      # a kernel's time is taken again after this long
 SMOOTHING = 0.5           # at each call the steps timed before keep 1 - SMOOTHING of their weight
 TRUST = 2.0               # a parallel call takes at most this times the steps timed (decayed)
@@ -60,6 +65,7 @@ class KernelTimes:
     warm: set = field(default_factory=set)  # kernels that ran once: compiled or loaded
     probe: int = 0            # the parallel trial's next call: 0 prime, 1 short, 2 long
     short: tuple = (0.0, 0)   # the short call's (seconds, steps)
+    first: float = 0.0        # a lost probe's time per step, while it is taken again (0: none)
     trial: bool = False       # a trial has begun: it goes on to its end whatever is left
 
     def record(self, kernel: str, seconds: float, steps: int, now: float | None = None,
@@ -71,6 +77,8 @@ class KernelTimes:
         probe, self.probe = self.probe, 0
         if kernel == "parallel" and probe == 2:
             self.trial = False  # the long probe ends the trial (or restarts the probe below)
+        if kernel == "serial":
+            self.first = 0.0  # a serial call between two probes: the trial starts again
         if kernel == "parallel" and not timed:
             self.probe = 1
             return
@@ -90,6 +98,14 @@ class KernelTimes:
                 return
             marginal = (seconds - s0) / (steps - k0)
             new = marginal if marginal > 0 else new
+            if self.first:  # the second probe: the faster of the two
+                new, self.first = min(new, self.first), 0.0
+            elif self.fresh("serial", now) and (self.per_step["serial"] <= GAIN * new
+                                                and new < CONFIRM_BELOW * self.per_step["serial"]):
+                self.first = new  # a narrow loss: probe again (the threads are awake)
+                self.probe = 1
+                self.trial = True
+                return
         # averaged with the earlier calls by steps (module docstring); a time older than
         # RETRY_SECONDS is of another load: replaced, not averaged
         seconds_sum, steps_sum = new * steps, float(steps)

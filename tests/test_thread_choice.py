@@ -14,9 +14,9 @@ from granular_cli import simulation, threads
 from granular_cli.packing import relaxed_packing
 from granular_cli.simulation import PARALLEL_MIN_PARTICLES, Simulation
 from granular_cli.state import ContactLaw
-from granular_cli.threads import (GAIN, MIN_TRIAL_RUN, PRIME_STEPS, PROBE_LONG, PROBE_SHORT,
-                                  RETRY_SECONDS, SERIAL_BLOCK_MAX, SERIAL_BLOCK_MIN, TRUST,
-                                  KernelTimes, plan)
+from granular_cli.threads import (CONFIRM_BELOW, GAIN, MIN_TRIAL_RUN, PRIME_STEPS, PROBE_LONG,
+                                  PROBE_SHORT, RETRY_SECONDS, SERIAL_BLOCK_MAX, SERIAL_BLOCK_MIN,
+                                  TRUST, KernelTimes, plan)
 
 LAW = ContactLaw(kn=1.0, kt=0.5, mu=1.0, gamma_n=0.1, gamma_t=0.05)
 
@@ -83,10 +83,65 @@ def test_the_faster_kernel_runs_the_rest_and_threads_must_gain_five_percent():
 
 def test_a_trial_on_a_busy_machine_costs_at_most_a_tenth_of_the_shortest_run_tried():
     """Measured on this machine with a busy loop on the other core: the parallel kernels 3-6x
-    slower than the serial one. The steps of a trial beyond the serial ones it replaces."""
+    slower than the serial one. The steps of a trial beyond the serial ones it replaces; a
+    probe is taken twice only when it finds the parallel kernels less than CONFIRM_BELOW times
+    slower."""
     slowdown = 6.0
     lost = (PRIME_STEPS + PROBE_SHORT + PROBE_LONG) * (slowdown - 1.0)
     assert lost <= 0.1 * MIN_TRIAL_RUN
+    twice = ((PRIME_STEPS + PROBE_SHORT + PROBE_LONG) * (slowdown - 1.0)
+             + (PROBE_SHORT + PROBE_LONG) * (CONFIRM_BELOW - 1.0))
+    assert twice <= 0.1 * MIN_TRIAL_RUN
+
+
+def probe(t: KernelTimes, per_step: float, now: float, once: float = 0.3):
+    """A short and a long timed parallel call at ``per_step``, each costing ``once`` more."""
+    assert plan(t, 10_000, now=now) == ("parallel", PROBE_SHORT, True)
+    t.record("parallel", once + per_step * PROBE_SHORT, PROBE_SHORT, now=now)
+    assert plan(t, 10_000, now=now) == ("parallel", PROBE_LONG, True)
+    t.record("parallel", once + per_step * PROBE_LONG, PROBE_LONG, now=now)
+
+
+def test_a_probe_that_finds_threads_a_little_slower_is_taken_again_and_the_faster_counts():
+    """Seen on this machine, idle, 3000 disks: one run in twelve timed the parallel kernels at
+    162 us a step (the serial 155 us, the parallel 80-96 us in the other eleven) and ran
+    serially throughout. A loss by less than CONFIRM_BELOW is taken once more at once."""
+    t = warm()
+    t.record("serial", 1.0 * 10, 10, now=0.0)
+    assert plan(t, 10_000, now=0.0) == ("parallel", PRIME_STEPS, False)
+    t.record("parallel", 9.0, PRIME_STEPS, now=0.0, timed=False)
+    probe(t, 1.05, now=0.1)
+    assert "parallel" not in t.per_step and t.trial
+    probe(t, 0.5, now=0.2)  # the threads awake already: no priming step
+    assert t.per_step["parallel"] == pytest.approx(0.5) and not t.trial
+    assert plan(t, 10_000, now=0.3) == ("parallel", TRUST * PROBE_LONG, True)
+    # the second probe slower than the first: the first counts
+    t = timed(serial=1.0, parallel=1.0, at=0.0)
+    t.per_step.pop("parallel")
+    t.probe = 1
+    probe(t, 1.2, now=0.0)
+    probe(t, 1.4, now=0.0)
+    assert t.per_step["parallel"] == pytest.approx(1.2)
+    assert plan(t, 10_000, now=0.1) == ("serial", 10_000, True)
+    # a loss by CONFIRM_BELOW or more (a busy machine) is not taken again
+    t = timed(serial=1.0, parallel=1.0, at=0.0)
+    t.per_step.pop("parallel")
+    t.probe = 1
+    probe(t, CONFIRM_BELOW, now=0.0)
+    assert t.per_step["parallel"] == pytest.approx(CONFIRM_BELOW)
+    assert plan(t, 10_000, now=0.1) == ("serial", 10_000, True)
+    # a serial call between the two probes starts the trial again: the lost probe is dropped
+    t = timed(serial=1.0, parallel=1.0, at=0.0)
+    t.per_step.pop("parallel")
+    t.probe = 1
+    probe(t, 1.1, now=0.0)
+    t.record("serial", 1.0, 1, now=0.0)
+    assert plan(t, 10_000, now=0.0) == ("parallel", PRIME_STEPS, False)
+    t.record("parallel", 9.0, PRIME_STEPS, now=0.0, timed=False)
+    probe(t, 1.3, now=0.0)
+    assert "parallel" not in t.per_step  # a narrow loss again, to be confirmed
+    probe(t, 1.25, now=0.0)
+    assert t.per_step["parallel"] == pytest.approx(1.25)
 
 
 def test_the_kernel_not_in_use_is_timed_again_once_its_time_is_old():
