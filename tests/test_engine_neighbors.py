@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from granular_cli.engine.neighbors import _build_brute, build
+from granular_cli.engine.neighbors import _build_brute, _build_brute_tilted, build
 from granular_cli.simulation import Simulation
 from granular_cli.packing import random_packing
 from granular_cli.state import ContactLaw
@@ -52,6 +52,25 @@ def test_cell_list_and_brute_force_build_the_same_list():
     cells = build(state.positions, state.radii, state.box, 0.4)
     brute = _build_brute(state.positions, state.radii, state.box, 0.4, 1, 1)
     for a, b in zip(cells, brute):
+        assert np.array_equal(a, b)
+
+
+def test_a_list_beyond_its_first_allocation_grows_and_is_the_brute_force_one():
+    # a thick skin: more than the 4 entries a disk the build allocates at first, so the arrays
+    # grow (between rows) while the rows are filled; straight and tilted cells alike
+    state = random_packing(300, 0.8, seed=4)
+    skin = 2.2
+    cells = build(state.positions, state.radii, state.box, skin)
+    assert len(cells[1]) > 4 * state.n + 16
+    brute = _build_brute(state.positions, state.radii, state.box, skin, 1, 1)
+    for a, b in zip(cells, brute):
+        assert np.array_equal(a, b)
+    tilt = 0.3 * state.box[0]
+    tilted = build(state.positions, state.radii, state.box, skin, tilt)
+    assert len(tilted[1]) > 4 * state.n + 16
+    brute = _build_brute_tilted(state.positions, state.radii, state.box[0], state.box[1], tilt,
+                                skin)
+    for a, b in zip(tilted, brute):
         assert np.array_equal(a, b)
 
 

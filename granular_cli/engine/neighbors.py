@@ -46,6 +46,15 @@ def _grow(nbr, shift):
     return nbr2, shift2
 
 
+@njit(inline="always", **JIT)
+def _most_members(cell_start):
+    """The most particles in one cell."""
+    most = 0
+    for c in range(cell_start.shape[0] - 1):
+        most = max(most, cell_start[c + 1] - cell_start[c])
+    return most
+
+
 @njit(**JIT)
 def _build_cells(x, radii, box, skin, ncx, ncy):
     """Cell-list build; requires at least 3 cells of width >= 2 a_max + skin along each axis.
@@ -95,6 +104,7 @@ def _build_cells(x, radii, box, skin, ncx, ncy):
         cky[q] = ky[i]
         fill[cell[i]] += 1
 
+    room = 9 * _most_members(cell_start)  # a row's candidates at most
     nbr = np.empty(4 * n + 16, np.uint32)
     shift = np.empty((4 * n + 16, 2), np.int32)
     row_start = np.empty(n + 1, np.int64)
@@ -103,6 +113,9 @@ def _build_cells(x, radii, box, skin, ncx, ncy):
         row_start[i] = m
         xi, yi, ai = x[i, 0], x[i, 1], radii[i]
         ci, cj = cell[i] // ncy, cell[i] % ncy
+        # room for every candidate of the row (growing inside the pair loop made it 1.8x slower)
+        while m + room > nbr.shape[0]:
+            nbr, shift = _grow(nbr, shift)
         for dcx in range(-1, 2):
             gx = ci + dcx
             ox = 0
@@ -131,8 +144,6 @@ def _build_cells(x, radii, box, skin, ncx, ncy):
                     rc = ai + ca[q] + skin
                     # one branch, not two hard-to-predict ones (half the candidates have j < i)
                     if (j > i) & (dx * dx + dy * dy < rc * rc):
-                        if m == nbr.shape[0]:
-                            nbr, shift = _grow(nbr, shift)
                         # insertion into the sorted row: by (j, sx, sy)
                         b = m - 1
                         while b >= row_start[i] and (
@@ -222,6 +233,7 @@ def _build_cells_tilted(x, radii, lx, ly, xy_r, k_red, skin, ncx, ncy):
         members[fill[cell[i]]] = i
         fill[cell[i]] += 1
 
+    room = 9 * _most_members(cell_start)  # a row's candidates at most
     nbr = np.empty(4 * n + 16, np.uint32)
     shift = np.empty((4 * n + 16, 2), np.int32)
     row_start = np.empty(n + 1, np.int64)
@@ -230,6 +242,9 @@ def _build_cells_tilted(x, radii, lx, ly, xy_r, k_red, skin, ncx, ncy):
         row_start[i] = m
         xi, yi, ai = x[i, 0], x[i, 1], radii[i]
         ci, cj = cell[i] // ncy, cell[i] % ncy
+        # room for every candidate of the row (growing inside the pair loop made it 1.8x slower)
+        while m + room > nbr.shape[0]:
+            nbr, shift = _grow(nbr, shift)
         for dcx in range(-1, 2):
             gx = ci + dcx
             ox = 0
@@ -260,8 +275,6 @@ def _build_cells_tilted(x, radii, lx, ly, xy_r, k_red, skin, ncx, ncy):
                     rc = ai + radii[j] + skin
                     if dx * dx + dy * dy < rc * rc:
                         sx = rx - k_red * sy
-                        if m == nbr.shape[0]:
-                            nbr, shift = _grow(nbr, shift)
                         b = m - 1
                         while b >= row_start[i] and (
                             nbr[b] > j
