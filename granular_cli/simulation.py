@@ -117,6 +117,9 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         self.disp = np.zeros((n, 2))
         self.dtheta = np.zeros(n)
         self.flags = np.zeros(cfg.FLAGS_SIZE, np.int64)  # FLAG_* of engine/_config.py
+        # each thread's fraction of the work in the banded MD, kept between calls (the kernel
+        # moves it toward equal times; no result depends on it)
+        self.band_share = np.ones(1)
         self.nlist = NeighborList(self.skin)
         self.spring = np.zeros(0)
         self._law_array = law.as_array()
@@ -187,6 +190,12 @@ class Simulation(CellMaps, Readout, SpatialOrder):
             work = (0, None, None, None)
         return (particles, vlist, self._cell_array(), self._law_array, self.law.frictional,
                 self.law.damped) + work + (self.flags,)
+
+    def _band_share(self, threads: int) -> np.ndarray:
+        """``band_share`` for this many threads (even when their number changed)."""
+        if self.band_share.shape[0] != max(threads, 1):
+            self.band_share = np.full(max(threads, 1), 1.0 / max(threads, 1))
+        return self.band_share
 
     def _cell_array(self) -> np.ndarray:
         """The cell ``(Lx, Ly, xy)`` the kernels take (a new array)."""
@@ -311,7 +320,8 @@ class Simulation(CellMaps, Readout, SpatialOrder):
             parallel, cap, timed = self._plan(times, target - done)
             args = self._kernel_args(parallel)
             t0 = time.perf_counter()
-            status, k = self._md_kernel(min(cap, target - done), dt, background_damping, *args)
+            status, k = self._md_kernel(min(cap, target - done), dt, background_damping, *args,
+                                        self._band_share(args[6]))
             self._record(times, parallel, time.perf_counter() - t0, k, timed)
             done += k
             self.force_evaluations += k

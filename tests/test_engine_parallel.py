@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from granular_cli.engine import _config as cfg
-from granular_cli.engine.forces import _bands
+from granular_cli.engine.forces import _bands, _rebalance
 from granular_cli.simulation import PARALLEL_MIN_PARTICLES, Simulation
-from granular_cli.packing import random_packing, spatial_order
+from granular_cli.packing import random_packing, relaxed_packing, spatial_order
 from granular_cli.state import ContactLaw
 from naive import engine_springs, random_springs, with_history
 
@@ -78,15 +78,17 @@ def test_fire_relaxation_is_bitwise_the_same_on_one_and_two_threads():
 
 # -- MD on bands of a spatially ordered list (integrate.py): the border pairs first ---------------
 
-def _banded_run(sim, bands, steps, dt):
+def _banded_run(sim, bands, steps, dt, share=None):
     """``steps`` velocity-Verlet steps with the MD kernel itself on ``bands`` bands (0: serial),
-    through the list rebuilds; returns the rebuilds."""
+    through the list rebuilds, the bands starting from the fractions ``share`` of the work
+    (default even); returns the rebuilds."""
     rebuilds, done = 0, 0
+    share = np.full(max(bands, 1), 1.0 / max(bands, 1)) if share is None else np.array(share)
     while done < steps:
         args = list(sim._kernel_args(bands > 0))
         if bands > 0:
             args[6] = bands  # the kernels' ``parallel``: this many threads, one band each
-        status, k = sim._md_kernel(steps - done, dt, 0.05, *args)
+        status, k = sim._md_kernel(steps - done, dt, 0.05, *args, share)
         done += k
         if status != cfg.STATUS_DONE:
             assert status == cfg.STATUS_REBUILD
@@ -111,12 +113,14 @@ def test_md_on_bands_is_bitwise_the_serial_run_for_any_band_count(law, order):
     state.velocities[:] = rng.normal(0.0, 0.05, (state.n, 2))
     state.angular_velocities[:] = rng.normal(0.0, 0.05, state.n)
     runs = {}
-    for bands in (0, 2, 3, 7):
+    # the cut between the bands changes no bit either (the kernel moves it toward equal times)
+    for bands, share in ((0, None), (2, None), (3, None), (7, None), (2, (0.2, 0.8)),
+                         (3, (0.5, 0.3, 0.2))):
         sim = Simulation(state.copy(), law, threads=2, kernels="parallel")
         if bands and not sim.parallel:
             pytest.skip("one core only")
-        runs[bands] = (sim, _banded_run(sim, bands, 120, 0.02))
-    serial, rebuilds = runs.pop(0)
+        runs[bands, share] = (sim, _banded_run(sim, bands, 120, 0.02, share))
+    serial, rebuilds = runs.pop((0, None))
     assert rebuilds >= 2
     for bands, (sim, r) in runs.items():
         assert r == rebuilds, bands
@@ -124,7 +128,7 @@ def test_md_on_bands_is_bitwise_the_serial_run_for_any_band_count(law, order):
     # in spatial order the bands had pairs across their borders, evaluated apart; in random
     # order too many for bands
     nl = serial.nlist
-    across = len(_bands(nl.row_start, nl.nbr, 7)[1]) / len(nl.nbr)
+    across = len(_bands(nl.row_start, nl.nbr, 7, np.full(7, 1 / 7))[1]) / len(nl.nbr)
     if order == "spatial":
         assert 0 < across < cfg.BAND_BORDER_MAX
     else:
@@ -135,7 +139,9 @@ def test_bands_list_exactly_the_entries_beyond_their_band():
     state = spatial_order(random_packing(3000, 0.88, seed=7))
     sim = Simulation(state, LAW)
     row_start, nbr = sim.nlist.row_start, sim.nlist.nbr
-    bounds, band_p, band_i, q_start, in_k, in_q, u_start = _bands(row_start, nbr, 3)
+    bounds, band_p, band_i, q_start, in_k, in_q, u_start, cycles = _bands(row_start, nbr, 3,
+                                                                          np.full(3, 1 / 3))
+    assert np.array_equal(cycles, np.zeros(3))
     assert bounds[0] == 0 and bounds[-1] == state.n and np.all(np.diff(bounds) > 0)
     rows = np.repeat(np.arange(state.n), np.diff(row_start))
     band_of = np.searchsorted(bounds, np.arange(state.n), side="right") - 1
@@ -149,3 +155,45 @@ def test_bands_list_exactly_the_entries_beyond_their_band():
     # about equal work per band: its rows plus their entries
     per_band = np.diff(row_start[bounds] + bounds)
     assert per_band.max() - per_band.min() <= 2 * (np.diff(row_start).max() + 1)
+
+
+def test_bands_take_their_share_of_the_work_and_move_it_toward_equal_times():
+    state = spatial_order(random_packing(3000, 0.88, seed=7))
+    row_start = Simulation(state, LAW).nlist.row_start
+    nbr = Simulation(state, LAW).nlist.nbr
+    work = row_start[-1] + state.n
+    bounds = _bands(row_start, nbr, 2, np.array([0.3, 0.7]))[0]
+    per_band = np.diff(row_start[bounds] + bounds)
+    assert abs(per_band[0] - 0.3 * work) <= np.diff(row_start).max() + 1
+    # band 1 took twice as long per unit of work: its share moves halfway to the split that
+    # equalises the times, [2/3, 1/3] of the work
+    share = np.array([0.5, 0.5])
+    bounds = _bands(row_start, nbr, 2, share)[0]
+    per_band = np.diff(row_start[bounds] + bounds).astype(float)
+    _rebalance(bounds, row_start, per_band * np.array([1.0, 2.0]), share)
+    assert share == pytest.approx([0.5 * (0.5 + 2 / 3), 0.5 * (0.5 + 1 / 3)])
+    assert share.sum() == pytest.approx(1.0)
+    # equal speeds: it stays; no times (no cycle counter): nothing moves; never beyond 3/2 of
+    # an even split
+    even = np.array([0.5, 0.5])
+    _rebalance(bounds, row_start, per_band * 3.0, even)
+    assert even == pytest.approx([0.5, 0.5])
+    _rebalance(bounds, row_start, np.zeros(2), even)
+    assert np.array_equal(even, [0.5, 0.5])
+    for _ in range(20):
+        _rebalance(bounds, row_start, per_band * np.array([1.0, 100.0]), even)
+    assert even[0] <= 0.75 / (0.75 + 0.25) and even.sum() == pytest.approx(1.0)
+
+
+def test_a_threaded_run_keeps_its_bands_share_a_split_of_the_work():
+    # a relaxed packing, slow: calls long enough (BAND_REBALANCE_STEPS) between list builds
+    state = spatial_order(relaxed_packing(3000, LAW, 0.86, seed=3, max_iter=300,
+                                          velocity=0.01))
+    sim = Simulation(state, LAW, threads=2, kernels="parallel")
+    if not sim.parallel:
+        pytest.skip("one core only")
+    sim.run_md(200)
+    assert sim.band_share.shape == (2,) and sim.band_share.sum() == pytest.approx(1.0)
+    assert np.all((sim.band_share >= 0.25) & (sim.band_share <= 0.75))
+    # the bands' times moved it (a split of exactly one half would mean no times were taken)
+    assert not np.array_equal(sim.band_share, [0.5, 0.5])

@@ -378,7 +378,7 @@ def test_each_pair_of_law_flags_has_its_own_kernels_which_refuse_other_flags():
     sim = Simulation(random_packing(40, 0.9, seed=3), law)
     sim.run_md(2)
     with pytest.raises(ValueError, match="flags other than its own"):
-        other(1, 0.01, 0.0, *sim._kernel_args(False))
+        other(1, 0.01, 0.0, *sim._kernel_args(False), sim.band_share)
 
 
 # -- the stability bound ---------------------------------------------------------------------------

@@ -75,6 +75,9 @@ ENTRY_CHUNK = 384
 # the list's entries cross the bands' borders (those are evaluated serially first: a fraction f
 # bounds the gain of 2 threads by 2 / (1 + f)); else on copies in cell order (integrate.py).
 BAND_BORDER_MAX = 0.15
+# A call of the banded MD of at least this many steps moves the bands' cut toward equal times
+# (forces._rebalance; fewer steps time too little of the bands).
+BAND_REBALANCE_STEPS = 16
 
 # Named places in the small arrays the integrators keep between calls (module-level integers are
 # compile-time constants for numba, so the names cost nothing).

@@ -131,23 +131,26 @@ def _incidence(row_start, nbr, n):
 
 
 @njit(**JIT)
-def _bands(row_start, nbr, nband):
-    """The rows cut into ``nband`` bands of about equal work (rows plus entries: a particle's
-    own share of a step costs about one entry), for ``rows._rows`` on threads: ``bounds [nband +
-    1]``; the entries reaching beyond their band, ascending (``band_p [c]``, their rows ``band_i
-    [c]``, each band's first ``q_start [nband + 1]``); the same by the particle they end on,
-    then entry (``in_k [c]``, ``in_q [c]`` indices into ``band_p``, each band's first ``u_start
-    [nband + 1]``). On a spatially ordered list only the pairs across the bands' borders reach
-    beyond. (Cut by entries alone, the two bands of a 3000-disk packing took times 9% apart;
-    by rows plus entries 5%.)"""
+def _bands(row_start, nbr, nband, share):
+    """The rows cut into ``nband`` bands, band ``b`` with about the fraction ``share [b]`` of
+    the work (rows plus entries: a particle's own share of a step costs about one entry), for
+    ``rows._rows`` on threads: ``bounds [nband + 1]``; the entries reaching beyond their band,
+    ascending (``band_p [c]``, their rows ``band_i [c]``, each band's first ``q_start [nband +
+    1]``); the same by the particle they end on, then entry (``in_k [c]``, ``in_q [c]`` indices
+    into ``band_p``, each band's first ``u_start [nband + 1]``); ``band_cycles [nband]``, zeros,
+    for the bands' times (_rebalance). On a spatially ordered list only the pairs across the
+    bands' borders reach beyond. (Cut by entries alone, the two bands of a 3000-disk packing
+    took times 9% apart; by rows plus entries 5%.)"""
     n = row_start.shape[0] - 1
     m = nbr.shape[0]
     bounds = np.full(nband + 1, n, np.int64)
     bounds[0] = 0
     t = 1
+    cut = share[0] * (m + n)
     for i in range(n + 1):
-        while t < nband and (row_start[i] + i) * nband >= t * (m + n):
+        while t < nband and row_start[i] + i >= cut:
             bounds[t] = i
+            cut += share[t] * (m + n)
             t += 1
     q_start = np.zeros(nband + 1, np.int64)
     band_p = np.empty(0, np.int64)
@@ -186,7 +189,32 @@ def _bands(row_start, nbr, nband):
     u_start = np.empty(nband + 1, np.int64)
     for t in range(nband + 1):  # the entries ending below bounds[t]: first[k] is now k's end
         u_start[t] = first[bounds[t] - 1] if bounds[t] > 0 else 0
-    return bounds, band_p, band_i, q_start, in_k, in_q, u_start
+    return bounds, band_p, band_i, q_start, in_k, in_q, u_start, np.zeros(nband)
+
+
+@njit(**JIT)
+def _rebalance(bounds, row_start, band_cycles, share):
+    """Move ``share`` (the bands' fractions of the work, _bands) halfway to the split under
+    which the bands would have taken equal times, from the work each did and the cycles it took
+    (``band_cycles``, summed over the steps of a call). The bands' threads need not run equally
+    fast: on this virtual machine either core was up to 10% slower than the other for seconds
+    at a time. Each share stays within [1/2, 3/2] of an even split; nothing moves without
+    times (a target without a cycle counter). Where the cut falls changes no result."""
+    nband = share.shape[0]
+    speed = np.zeros(nband)
+    total = 0.0
+    for b in range(nband):
+        lo, hi = bounds[b], bounds[b + 1]
+        if band_cycles[b] <= 0.0 or hi <= lo:
+            return
+        speed[b] = (row_start[hi] + hi - row_start[lo] - lo) / band_cycles[b]
+        total += speed[b]
+    norm = 0.0
+    for b in range(nband):
+        share[b] = min(max(0.5 * (share[b] + speed[b] / total), 0.5 / nband), 1.5 / nband)
+        norm += share[b]
+    for b in range(nband):
+        share[b] /= norm
 
 
 @njit(**JIT)

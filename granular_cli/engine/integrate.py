@@ -40,10 +40,12 @@ returns, once per list build.
 import numba
 import numpy as np
 
-from ._config import (BAND_BORDER_MAX, FLAG_FORCES_CURRENT, FLAG_HALF_KICK, JIT, JIT_PARALLEL,
+from ._config import (BAND_BORDER_MAX, BAND_REBALANCE_STEPS, FLAG_FORCES_CURRENT,
+                      FLAG_HALF_KICK, JIT, JIT_PARALLEL,
                       LAW_GAMMA_N, LAW_GAMMA_T, LAW_KN, LAW_KT, LAW_MU, PARALLEL_CHUNKS,
                       STATUS_DONE, STATUS_NONFINITE, STATUS_REBUILD, njit)
-from .forces import _band_forces, _bands, _pair_forces_parallel, _pair_meff
+from .clock import cycles
+from .forces import _band_forces, _bands, _pair_forces_parallel, _pair_meff, _rebalance
 from .rows import _advance_one, _rows
 from .neighbors import _cell_order, _storage_list, affine_map
 
@@ -70,12 +72,14 @@ def _step_rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring,
 def _band_steps(bounds, q_start, u_start, x, v, w, radii, meff, box, row_start, nbr, shift,
                 spring, du, dth, c, kn, kt, mu, gamma_n, gamma_t, frictional, damped, force,
                 torque, evaluate, closing, drift, mass, inertia, x0, lam_x, lam_y, lam_xy, dt,
-                damping, band_f, in_k, in_q, band_out):
+                damping, band_f, in_k, in_q, band_out, band_cycles):
     """``_rows`` on each band (forces._bands) in parallel, one band per thread; ``band_out
-    [b, 2]`` receives each band's (finite sum, largest squared displacement). The entries across
+    [b, 2]`` receives each band's (finite sum, largest squared displacement), and ``band_cycles
+    [b]`` adds the cycles it took (clock.py). The entries across
     the bands' borders must be in ``band_f`` already (forces._band_forces). One array-taking
     call per band and step: its reference counting costs nothing next to the band's rows."""
     for b in numba.prange(bounds.shape[0] - 1):
+        start = cycles()
         _, _, finite, d2max = _step_rows(bounds[b], bounds[b + 1], x, v, w, radii, meff, box,
                                          row_start, nbr, shift, spring, du, dth, c, kn, kt, mu,
                                          gamma_n, gamma_t, frictional, damped, force, torque,
@@ -84,6 +88,7 @@ def _band_steps(bounds, q_start, u_start, x, v, w, radii, meff, box, row_start, 
                                          in_q, u_start[b], u_start[b + 1])
         band_out[b, 0] = finite
         band_out[b, 1] = d2max
+        band_cycles[b] += cycles() - start
 
 
 @njit(**JIT_PARALLEL)
@@ -156,7 +161,7 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
     kn, kt, mu = law[LAW_KN], law[LAW_KT], law[LAW_MU]
     gamma_n, gamma_t = law[LAW_GAMMA_N], law[LAW_GAMMA_T]
     done = 0
-    bounds, band_p, band_i, q_start, in_k, in_q, u_start = bands
+    bounds, band_p, band_i, q_start, in_k, in_q, u_start, band_cycles = bands
     banded = pair_f is not None and bounds.shape[0] > 2
     copying = pair_f is not None and not banded
     # work arrays of the copying parallel pass, which runs on fixed chunks (a constant:
@@ -197,7 +202,7 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
                             shift, spring, du, dth, c, kn, kt, mu, gamma_n, gamma_t, frictional,
                             damped, force, torque, evaluated, closing, drift, mass, inertia, x0,
                             lam_x, lam_y, lam_xy, dt, background_damping, band_f, in_k, in_q,
-                            band_out)
+                            band_out, band_cycles)
                 for b in range(band_out.shape[0]):
                     finite += band_out[b, 0]
                     d2max = max(d2max, band_out[b, 1])
@@ -241,14 +246,16 @@ def _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inert
 
 @njit(**JIT)
 def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, frictional, damped,
-            parallel, inc_start, inc_entries, pair_f, flags):
+            parallel, inc_start, inc_entries, pair_f, flags, band_share):
     """Velocity Verlet for up to ``nsteps`` steps: returns (status, steps done).
 
     ``particles`` (arrays.ParticleArrays) and ``vlist`` (arrays.VerletArrays) are changed in
     place; ``box`` is the cell ``(Lx, Ly, xy)``; ``background_damping`` is a rate (1/time) on
     every velocity; ``inc_start``, ``inc_entries`` (forces._incidence) and ``pair_f [m, 3]`` are
     the parallel work arrays, None for a serial run (then the parallel kernels are never
-    compiled); ``parallel`` is then the number of threads.
+    compiled); ``parallel`` is then the number of threads. ``band_share [parallel]`` is the
+    fraction of the work each band gets (forces._bands; another length: even), moved after a
+    banded call toward equal times of the bands (forces._rebalance).
 
     In parallel, the rows are cut into one band per thread. When the disks are in spatial order
     (kept so by the caller, or as a packing was made), few pairs cross the bands' borders, and
@@ -266,13 +273,20 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
     affine = reach * norm
     meff = _pair_meff(mass, row_start, nbr, damped)
     none = np.empty(0, np.int64)
+    no_cycles = np.empty(0)
     if pair_f is not None:
-        bands = _bands(row_start, nbr, max(parallel, 1))
+        nband = max(parallel, 1)
+        share = band_share if band_share.shape[0] == nband else np.full(nband, 1.0 / nband)
+        bands = _bands(row_start, nbr, nband, share)
         if bands[0].shape[0] > 2 and bands[1].shape[0] <= BAND_BORDER_MAX * nbr.shape[0]:
-            return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass,
-                            inertia, radii, box, row_start, nbr, shift, spring, disp, dtheta, x0,
-                            lam_x, lam_y, lam_xy, affine, skin, meff, law, frictional, damped,
-                            inc_start, inc_entries, pair_f, flags, bands)
+            status, done = _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass,
+                                    inertia, radii, box, row_start, nbr, shift, spring, disp,
+                                    dtheta, x0, lam_x, lam_y, lam_xy, affine, skin, meff, law,
+                                    frictional, damped, inc_start, inc_entries, pair_f, flags,
+                                    bands)
+            if done >= BAND_REBALANCE_STEPS:
+                _rebalance(bands[0], row_start, bands[7], share)
+            return status, done
         # the first evaluation will use up the pending slips
         consumed = flags[FLAG_FORCES_CURRENT] == 0
         order = _cell_order(x, box, reach)
@@ -284,7 +298,7 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
                                 spring_s, disp[order], dtheta[order], x0[order], lam_x, lam_y,
                                 lam_xy, affine, skin, meff_s, law, frictional, damped,
                                 inc_start_s, inc_s, pair_f, flags,
-                                (none, none, none, none, none, none, none))
+                                (none, none, none, none, none, none, none, no_cycles))
         for q in range(order.shape[0]):
             i = order[q]
             x[i, 0], x[i, 1] = xs[q, 0], xs[q, 1]
@@ -307,4 +321,4 @@ def _md_run(nsteps, dt, background_damping, particles, vlist, box, law, friction
     return _md_loop(nsteps, dt, background_damping, x, v, w, force, torque, mass, inertia, radii,
                     box, row_start, nbr, shift, spring, disp, dtheta, x0, lam_x, lam_y, lam_xy,
                     affine, skin, meff, law, frictional, damped, None, None, None, flags,
-                    (none, none, none, none, none, none, none))
+                    (none, none, none, none, none, none, none, no_cycles))

@@ -27,11 +27,11 @@ def _check_flags(frictional, damped, own_frictional, own_damped):
 
 @njit(**JIT)
 def md_run(nsteps, dt, background_damping, particles, vlist, box, law, frictional, damped,
-           parallel, inc_start, inc_entries, pair_f, flags):
+           parallel, inc_start, inc_entries, pair_f, flags, band_share):
     """integrate._md_run (the same arguments) with the law's flags as constants."""
     _check_flags(frictional, damped, FRICTIONAL, DAMPED)
     return _md_run(nsteps, dt, background_damping, particles, vlist, box, law, FRICTIONAL,
-                   DAMPED, parallel, inc_start, inc_entries, pair_f, flags)
+                   DAMPED, parallel, inc_start, inc_entries, pair_f, flags, band_share)
 
 
 @njit(**JIT)
