@@ -197,7 +197,7 @@ def _rebalance(bounds, row_start, band_cycles, share):
     """Move ``share`` (the bands' fractions of the work, _bands) halfway to the split under
     which the bands would have taken equal times, from the work each did and the cycles it took
     (``band_cycles``, summed over the steps of a call). The bands' threads need not run equally
-    fast: on this virtual machine either core was up to 10% slower than the other for seconds
+    fast: on this virtual machine either core was up to 12% slower than the other for seconds
     at a time. Each share stays within [1/2, 3/2] of an even split; nothing moves without
     times (a target without a cycle counter). Where the cut falls changes no result."""
     nband = share.shape[0]
