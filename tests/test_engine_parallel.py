@@ -159,8 +159,8 @@ def test_bands_list_exactly_the_entries_beyond_their_band():
 
 def test_bands_take_their_share_of_the_work_and_move_it_toward_equal_times():
     state = spatial_order(random_packing(3000, 0.88, seed=7))
-    row_start = Simulation(state, LAW).nlist.row_start
-    nbr = Simulation(state, LAW).nlist.nbr
+    nl = Simulation(state, LAW).nlist
+    row_start, nbr = nl.row_start, nl.nbr
     work = row_start[-1] + state.n
     bounds = _bands(row_start, nbr, 2, np.array([0.3, 0.7]))[0]
     per_band = np.diff(row_start[bounds] + bounds)

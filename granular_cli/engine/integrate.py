@@ -75,9 +75,9 @@ def _band_steps(bounds, q_start, u_start, x, v, w, radii, meff, box, row_start, 
                 damping, band_f, in_k, in_q, band_out, band_cycles):
     """``_rows`` on each band (forces._bands) in parallel, one band per thread; ``band_out
     [b, 2]`` receives each band's (finite sum, largest squared displacement), and ``band_cycles
-    [b]`` adds the cycles it took (clock.py). The entries across
-    the bands' borders must be in ``band_f`` already (forces._band_forces). One array-taking
-    call per band and step: its reference counting costs nothing next to the band's rows."""
+    [b]`` adds the cycles it took (clock.py). The entries across the bands' borders must be in
+    ``band_f`` already (forces._band_forces). One array-taking call per band and step: its
+    reference counting costs nothing next to the band's rows."""
     for b in numba.prange(bounds.shape[0] - 1):
         start = cycles()
         _, _, finite, d2max = _step_rows(bounds[b], bounds[b + 1], x, v, w, radii, meff, box,
