@@ -72,8 +72,10 @@ def _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, 
     ``evaluate``) and, as soon as a particle's force is complete, velocity Verlet's kicks and
     drift of it (``closing``, ``drift``: integrate.py). Returns (touching pairs, sum of |f_n|,
     sum of the closing-kicked velocities, largest squared displacement ``|x - M x0|^2``, ``M =
-    [[lam_x, lam_xy], [0, lam_y]]``); the touching pairs and the sum of |f_n| only from a pass
-    that does not move (0 otherwise: the integrators do not use them).
+    [[lam_x, lam_xy], [0, lam_y]]``). A pass given ``mass`` None (``_forces_serial``) only
+    evaluates, and only it sums the touching pairs and |f_n| (0 otherwise: the integrators do
+    not use them). numba prunes a branch on ``is None`` by the argument's type, not on the value
+    of a flag, so that pass compiles without the moving code and with one pair pass.
 
     Every partner follows its row (``j >= i``), so a particle's force is complete after its own
     row, and nothing of it is read by a later row: it can move at once. Its sums are the
@@ -106,8 +108,6 @@ def _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, 
             force[k, 1] -= band_f[q, 1]
             if frictional:
                 torque[k] += radii[k] * band_f[q, 2]
-    # the sums are for a pass that only evaluates (the moving passes' callers do not use them)
-    sums = evaluate and not (closing or drift)
     buf = np.empty((_BUF_FIELDS, ENTRY_CHUNK if evaluate else 0))
     q = q_lo
     ncontact = 0
@@ -126,7 +126,7 @@ def _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, 
             p1 = min(p0 + np.uint64(ENTRY_CHUNK), p_end)
             row_in = _pair_inputs(p0, p1, row_in, hi, x, v, w, radii, box, row_start, nbr,
                                   shift, du, dth, c, frictional, damped, buf)
-            if evaluate and not (closing or drift):  # (a constant where the flags are)
+            if mass is None:
                 ncontact += _pair_pass(p0, p1 - p0, buf, meff, spring, kn, kt, mu, gamma_n,
                                        gamma_t, frictional, damped, True)
             else:
@@ -152,7 +152,7 @@ def _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, 
                     e = p - p0
                     fx, fy, ft = buf[_FX, e], buf[_FY, e], buf[_FT, e]
                     # (zeros for a pair that does not touch: adding them changes no bit)
-                    if sums:
+                    if mass is None:
                         row_fn += abs(buf[_FN, e])
                     fxi += fx
                     fyi += fy
@@ -175,7 +175,7 @@ def _rows(lo, hi, x, v, w, radii, meff, box, row_start, nbr, shift, spring, du, 
                 force[i, 1] = fyi
                 torque[i] = ti
                 fn_sum += row_fn
-            if closing or drift:
+            if mass is not None and (closing or drift):
                 m = mass[i]
                 vx, vy, wi, fin, x[i, 0], x[i, 1], d2 = _advance_one(
                     v[i, 0], v[i, 1], w[i] if frictional else 0.0, fxi / m, fyi / m,
@@ -293,7 +293,7 @@ def _forces_serial(x, v, w, radii, meff, box, row_start, nbr, shift, spring, du,
     no_index = np.empty(0, np.int64)
     ncontact, fn_sum, _, _ = _rows(0, x.shape[0], x, v, w, radii, meff, box, row_start, nbr,
                                    shift, spring, du, dth, c, kn, kt, mu, gamma_n, gamma_t,
-                                   frictional, damped, force, torque, True, False, False, radii,
-                                   radii, x, 1.0, 1.0, 0.0, 0.0, 0.0, no_band, 0, no_index,
+                                   frictional, damped, force, torque, True, False, False, None,
+                                   None, None, 1.0, 1.0, 0.0, 0.0, 0.0, no_band, 0, no_index,
                                    no_index, 0, 0)
     return ncontact, fn_sum
