@@ -224,7 +224,8 @@ def _run_stages(exp, reporter, force, until, out_dir, threads) -> list[Path]:
 
                     n = exp.model.system.n
                     precompile.start(ctx.law, parallel=n_threads > 1 and (
-                        n is None or n >= PARALLEL_MIN_PARTICLES))
+                        n is None or n >= PARALLEL_MIN_PARTICLES),
+                        imports=[m for p in exp.stages[k:] for m in get_stage(p.type).imports])
             reporter.stage_start(k, params.type, None)
             t0 = time.perf_counter()
             try:

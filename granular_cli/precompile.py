@@ -7,7 +7,8 @@ launches ``python -m granular_cli.precompile``, which compiles that kernel into 
 its argument types alone, while this process compiles the neighbour list and the rest.
 ``ready`` is called before each FIRE call: the first one waits for the helper (compiling here,
 meanwhile, the contact readout that follows every relaxation) and then loads the kernel from
-the cache. The compiled code is the same either way; only where it is compiled changes.
+the cache. The compiled code is the same either way; only where it is compiled changes. The
+wait also imports the slow modules that later stages name (``Stage.imports``: matplotlib).
 Nothing starts when the kernel is in the cache already, when this process may use one core
 only, or with ``GRANMOD_PRECOMPILE=0``; a helper that fails or hangs is ignored (the kernel is
 then compiled here, as without it).
@@ -16,6 +17,7 @@ then compiled here, as without it).
 from __future__ import annotations
 
 import atexit
+import importlib
 import os
 import select
 import subprocess
@@ -93,6 +95,7 @@ class _Helper:
         self.pending = set(tasks)
         self.law = law
         self.local: list[str] = []
+        self.imports: list[str] = []
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "granular_cli.precompile", law.name, *tasks],
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
@@ -124,9 +127,10 @@ class _Helper:
         self.proc.stdout.close()
 
 
-def start(law: ContactLaw, parallel: bool = False) -> list[str]:
+def start(law: ContactLaw, parallel: bool = False, imports=()) -> list[str]:
     """Start the helper for FIRE's kernels of ``law`` that the cache lacks (the serial one, the
-    parallel one too if ``parallel``); returns its tasks (empty: nothing started)."""
+    parallel one too if ``parallel``); returns its tasks (empty: nothing started). ``imports``:
+    modules to import during the first wait."""
     from .simulation import usable_threads
 
     global _HELPER
@@ -146,17 +150,23 @@ def start(law: ContactLaw, parallel: bool = False) -> list[str]:
     # what this process compiles while it waits, rather than when it meets it: the readout,
     # which every relaxation of a stage is followed by
     _HELPER.local = [t for t in ["contacts"] if not cached(t, law)]
+    _HELPER.imports = [m for m in dict.fromkeys(imports) if m not in sys.modules]
     return tasks
 
 
 def ready(task: str) -> None:
     """Return once the helper has compiled ``task`` (at once if it does not have it); a wait
-    first compiles here the kernels kept for this process."""
+    first compiles here the kernels kept for this process, then imports the modules."""
     h = _HELPER
     if h is not None and task in h.pending:
         while h.local:
             kernel, args = _task(h.local.pop(0), h.law)
             kernel.compile(_signature(args))
+        while h.imports:
+            try:
+                importlib.import_module(h.imports.pop(0))
+            except Exception:  # the stage that needs it imports it again and reports the error
+                pass
         h.wait_for(task)
 
 

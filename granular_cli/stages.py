@@ -133,6 +133,9 @@ class Stage:
     # the stage relaxes packings with FIRE: on an empty kernel cache a run compiles FIRE's kernel
     # in a second process from the start of its first such stage (precompile.py)
     relaxes: bool = True
+    # modules the stage imports when it runs (slow ones): a run that waits for that second
+    # process imports them meanwhile
+    imports: tuple[str, ...] = ()
 
 
 @functools.cache

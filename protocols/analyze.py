@@ -74,4 +74,5 @@ def _plot(path, curves):
 
 
 stage = Stage("analyze", "CSV of every recorded series and probe table, and a quick-look PNG",
-              AnalyzeParams, run, relaxes=False)
+              AnalyzeParams, run, relaxes=False,
+              imports=("matplotlib.figure", "matplotlib.backends.backend_agg"))

@@ -115,3 +115,38 @@ def test_on_an_empty_cache_the_run_loads_what_the_helper_compiled(tmp_path):
         assert p.stdout.split() == ["[]", "converged", "True", "0", "1"]
     else:  # one load from the cache, no compile of its own
         assert p.stdout.split() == ["['fire-serial']", "converged", "True", "1", "0"]
+
+
+def test_a_wait_imports_the_modules_that_later_stages_name(tmp_path, monkeypatch):
+    """While this process waits for the helper it imports what the stages after it import (a
+    module that fails to import is left to the stage that needs it)."""
+    (tmp_path / "granmod_slow_module.py").write_text("LOADED = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    helper = precompile._Helper(["no-such-task"], LAWS[0])
+    helper.imports = ["granmod_slow_module", "granmod_no_such_module"]
+    monkeypatch.setattr(precompile, "_HELPER", helper)
+    try:
+        precompile.ready("no-such-task")
+    finally:
+        helper.stop()
+    assert sys.modules["granmod_slow_module"].LOADED
+    assert "granmod_no_such_module" not in sys.modules
+    assert helper.imports == [] and helper.pending == set()
+
+
+def test_the_run_hands_the_helper_the_imports_of_its_stages(tmp_path, monkeypatch):
+    from conftest import GENERATE, write_experiment
+
+    from granular_cli.config import load_experiment
+    from granular_cli.pipeline import run_experiment
+    from granular_cli.stages import get_stage
+
+    seen = []
+    monkeypatch.setattr(precompile, "start", lambda law, parallel=False, imports=(): (
+        seen.append(list(imports)) or []))
+    exp = write_experiment(tmp_path / "exp.toml", tmp_path / "out",
+                           [GENERATE, {"type": "analyze", "plot": False}])
+    run_experiment(load_experiment(exp))
+    assert get_stage("analyze").imports == ("matplotlib.figure",
+                                            "matplotlib.backends.backend_agg")
+    assert seen == [list(get_stage("analyze").imports)]
