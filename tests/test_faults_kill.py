@@ -21,6 +21,8 @@ import os
 import random
 import re
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -295,6 +297,44 @@ def test_interrupt_during_imports_has_no_traceback(tmp_path, delay):
     assert o.code in (130, -signal.SIGINT), faults.tagged(f"[exit {o.code}, expected 130]", o)
     assert len(o.lines) <= faults.MAX_LINES, faults.tagged(f"[{len(o.lines)} lines > 3]", o)
     assert not out.exists() or not temporaries(out), temporaries(out)
+
+
+# numba's compiler calls back into Python from C (llvmlite's object cache), and Python runs
+# finalisers: an exception raised in either, as the handlers raise KeyboardInterrupt, is printed
+# as ignored and lost, and the run would go on to its end.
+SWALLOWED = """
+import ctypes, os, signal, sys
+from granular_cli.cli import entry
+entry._handle_signals()
+
+def signalled():
+    os.kill(os.getpid(), signal.SIG{name})
+    for _ in range(10000):  # the handler runs here, where its exception is swallowed
+        pass
+
+class Finalised:
+    def __del__(self):
+        signalled()
+
+try:
+    if "{where}" == "callback":
+        ctypes.CFUNCTYPE(None)(signalled)()
+    else:
+        Finalised()
+    for _ in range(10 ** 6):
+        pass
+    print("went on")
+except BaseException as exc:
+    print(type(exc).__name__)
+"""
+
+
+@pytest.mark.parametrize("where", ["callback", "finaliser"])
+@pytest.mark.parametrize("name, raised", [("INT", "KeyboardInterrupt"), ("TERM", "Terminated")])
+def test_a_signal_where_python_swallows_exceptions_takes_effect_right_after(where, name, raised):
+    p = subprocess.run([sys.executable, "-c", SWALLOWED.format(name=name, where=where)],
+                       capture_output=True, text=True, timeout=120)
+    assert (p.stdout.strip(), p.stderr) == (raised, "")
 
 
 @pytest.mark.slow

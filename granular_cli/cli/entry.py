@@ -4,7 +4,8 @@ While the commands are imported, SIGINT or SIGTERM end the process with one line
 been written yet). Afterwards SIGINT raises KeyboardInterrupt and SIGTERM ``errors.Terminated``,
 which the commands turn into one line and exit code 130 or 143, the pipeline first saying in
 which stage and at which step it stopped. A signal that arrives while Python runs a finaliser
-(which swallows exceptions) is remembered and still ends the process with 130 / 143 and a line.
+or a callback from C (both swallow exceptions) is sent again, and is remembered: it still ends
+the process with 130 / 143 and a line.
 SIGXFSZ (a file-size limit) is ignored, so that a write past the limit fails with an error the
 commands report, instead of killing the process.
 """
@@ -40,6 +41,33 @@ def _terminate(signum, frame):
     raise Terminated()
 
 
+def _handle_signals():
+    """SIGINT and SIGTERM as exceptions from now on."""
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _terminate)
+    sys.unraisablehook = _unraisable
+
+
+def _unraisable(info):
+    """An exception that Python cannot raise where it happened. One of ours, from a signal taken
+    inside a callback from C (numba's compiler, via llvmlite) or a finaliser, is raised again a
+    millisecond later, from a timer, once Python code runs outside it (raised at once, it would
+    be swallowed again); anything else as before."""
+    import threading
+
+    from ..errors import Terminated
+
+    ours = isinstance(info.exc_value, (KeyboardInterrupt, Terminated))
+    if not ours or threading.current_thread() is not threading.main_thread():
+        sys.__unraisablehook__(info)
+        return
+    term = isinstance(info.exc_value, Terminated)
+    again = _terminate if term else _interrupt
+    signum = signal.SIGTERM if term else signal.SIGINT
+    signal.signal(signal.SIGALRM, lambda _signum, frame: again(signum, frame))
+    signal.setitimer(signal.ITIMER_REAL, 0.001)
+
+
 def main():
     signal.signal(signal.SIGINT, _interrupted_at_start)
     signal.signal(signal.SIGTERM, _interrupted_at_start)
@@ -48,8 +76,7 @@ def main():
     from .main import _build
 
     app = _build()
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _terminate)
+    _handle_signals()
     try:
         app(standalone_mode=True)
     except SystemExit as exc:
