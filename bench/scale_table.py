@@ -8,7 +8,7 @@ with a busy loop on the other core, medians of repeats, one JSON line per cell.
 Each cell is `granmod bench scale --n N --steps S --threads T --kernels K [--busy] --reference-n
 3000 --pairs 2 --resort R --json` (R = auto by default, as a run's `[run] resort`: the disks
 kept in spatial order from 20,000 on, where the parallel kernels run on bands in place; S =
-2000, 1000, 600, 520 steps, all above threads.MIN_TRIAL_RUN, so that the 2-thread runs time
+2000, 2000, 1100, 1050 steps, all above threads.MIN_TRIAL_RUN, so that the 2-thread runs time
 their kernels; 3 repeats, 2 at 1e6; the forced-parallel busy cells only up to 1e4); the line
 carries the median
 and every repeat's ns per particle-step (wall and CPU), the peak RSS, the kernels' timings and
@@ -24,7 +24,7 @@ import statistics
 import subprocess
 import time
 
-SIZES = {3000: (2000, 3), 10000: (1000, 3), 100000: (600, 3), 1000000: (520, 2)}  # steps, repeats
+SIZES = {3000: (2000, 3), 10000: (2000, 3), 100000: (1100, 3), 1000000: (1050, 2)}  # steps, repeats
 PAIRS = 2  # alternated (reference, large) runs inside each repeat, for a steadier ratio
 
 

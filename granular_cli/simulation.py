@@ -317,7 +317,9 @@ class Simulation(CellMaps, Readout, SpatialOrder):
         done = 0
         target = min(nsteps, ENERGY_CHECK_EVERY)
         while True:
-            parallel, cap, timed = self._plan(times, target - done)
+            # the run's own length decides whether threads are tried (threads.MIN_TRIAL_RUN),
+            # not the energy check's block
+            parallel, cap, timed = self._plan(times, nsteps - done)
             args = self._kernel_args(parallel)
             t0 = time.perf_counter()
             status, k = self._md_kernel(min(cap, target - done), dt, background_damping, *args,

@@ -30,9 +30,11 @@ The times are kept per (kernel kind, disks, threads) for the process; the kernel
 tried again once its time is older than RETRY_SECONDS, since the load of a shared machine
 changes. Every timed step is a step of the run (nothing is timed on copies). A run shorter
 than MIN_TRIAL_RUN steps takes the faster kernel known, or the serial one when none is known,
-unless a trial has begun: a trial on a machine where the parallel kernels are 6x slower costs
-(PRIME_STEPS + PROBE_SHORT + PROBE_LONG) x 5 serial steps, under a tenth of the shortest run
-that starts one.
+unless a trial has begun: a trial on a machine where the parallel kernels are 11x slower (as
+measured with a busy loop on the other core at 3000 and 10,000 disks) costs (PRIME_STEPS +
+PROBE_SHORT + PROBE_LONG) x 10 serial steps, under a tenth of the shortest run that starts one.
+(With 512 it was 9% of a 1000-step run at 10,000 disks, which then took 12.8% longer than
+serially.)
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ SERIAL_FRACTION = 1 / 64  # ... and about this fraction of the steps the run has
 PRIME_STEPS = 1           # the untimed parallel step before the timed ones
 PROBE_SHORT = 2           # the two timed parallel calls of a trial
 PROBE_LONG = 6
-MIN_TRIAL_RUN = 512
+MIN_TRIAL_RUN = 1024
 GAIN = 1.05               # the parallel kernels are kept only if faster by this factor
 CONFIRM_BELOW = 1.5       # a probe slower than serial by less than this is taken again
 RETRY_SECONDS = 30.0      # a kernel's time is taken again after this long

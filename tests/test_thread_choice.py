@@ -42,7 +42,7 @@ def test_a_trial_is_a_serial_block_then_a_primed_parallel_probe():
     # a 64th of the run, within its bounds
     assert plan(t, 10_000, now=0.0) == ("serial", SERIAL_BLOCK_MAX, True)
     assert plan(t, 1280, now=0.0) == ("serial", 20, True)
-    assert plan(t, MIN_TRIAL_RUN, now=0.0) == ("serial", SERIAL_BLOCK_MIN, True)
+    assert plan(t, 64 * SERIAL_BLOCK_MIN - 1, now=0.0) == ("serial", SERIAL_BLOCK_MIN, True)
     t.record("serial", 1.0, 10, now=0.0)
     # one untimed parallel step wakes the threads (and loads the kernels) ...
     assert plan(t, 10_000, now=0.1) == ("parallel", PRIME_STEPS, False)
@@ -81,17 +81,25 @@ def test_the_faster_kernel_runs_the_rest_and_threads_must_gain_five_percent():
     assert plan(timed(serial=1.0, parallel=1.0 / (1.01 * GAIN)), 5000, now=1.0)[0] == "parallel"
 
 
-def test_a_trial_on_a_busy_machine_costs_at_most_a_tenth_of_the_shortest_run_tried():
-    """Measured on this machine with a busy loop on the other core: the parallel kernels 3-6x
-    slower than the serial one. The steps of a trial beyond the serial ones it replaces; a
-    probe is taken twice only when it finds the parallel kernels less than CONFIRM_BELOW times
-    slower."""
-    slowdown = 6.0
-    lost = (PRIME_STEPS + PROBE_SHORT + PROBE_LONG) * (slowdown - 1.0)
-    assert lost <= 0.1 * MIN_TRIAL_RUN
-    twice = ((PRIME_STEPS + PROBE_SHORT + PROBE_LONG) * (slowdown - 1.0)
-             + (PROBE_SHORT + PROBE_LONG) * (CONFIRM_BELOW - 1.0))
-    assert twice <= 0.1 * MIN_TRIAL_RUN
+@pytest.mark.parametrize("slowdown", [2.0, 6.0, 11.0])
+def test_a_trial_on_a_busy_machine_costs_at_most_a_tenth_of_the_shortest_run_tried(slowdown):
+    """Measured on this machine with a busy loop on the other core: the parallel kernels 2-11x
+    slower than the serial one (11x at 3000 disks, 10x at 10,000, 2x at 1e5). The shortest run
+    that tries them, driven through plan/record on those timings, takes at most a tenth longer
+    than serially (a probe is taken twice when it finds them less than CONFIRM_BELOW slower)."""
+    t = warm()
+    remaining, clock = MIN_TRIAL_RUN, 0.0
+    kernels = set()
+    while remaining > 0:
+        kernel, cap, timed = plan(t, remaining, now=clock)
+        steps = min(cap, remaining)
+        seconds = steps * 1e-3 * (slowdown if kernel == "parallel" else 1.0)  # 1 ms a step
+        clock += seconds
+        t.record(kernel, seconds, steps, now=clock, timed=timed)
+        kernels.add(kernel)
+        remaining -= steps
+    assert kernels == {"serial", "parallel"} and t.faster() == "serial"
+    assert clock <= 1.1 * MIN_TRIAL_RUN * 1e-3
 
 
 def probe(t: KernelTimes, per_step: float, now: float, once: float = 0.3):
