@@ -81,12 +81,12 @@ def test_the_faster_kernel_runs_the_rest_and_threads_must_gain_five_percent():
     assert plan(timed(serial=1.0, parallel=1.0 / (1.01 * GAIN)), 5000, now=1.0)[0] == "parallel"
 
 
-@pytest.mark.parametrize("slowdown", [2.0, 6.0, 11.0])
+@pytest.mark.parametrize("slowdown", [1.4, 2.0, 6.0, 11.0])
 def test_a_trial_on_a_busy_machine_costs_at_most_a_tenth_of_the_shortest_run_tried(slowdown):
     """Measured on this machine with a busy loop on the other core: the parallel kernels 2-11x
     slower than the serial one (11x at 3000 disks, 10x at 10,000, 2x at 1e5). The shortest run
     that tries them, driven through plan/record on those timings, takes at most a tenth longer
-    than serially (a probe is taken twice when it finds them less than CONFIRM_BELOW slower)."""
+    than serially; at 1.4x, below CONFIRM_BELOW, the probe is taken twice."""
     t = warm()
     remaining, clock = MIN_TRIAL_RUN, 0.0
     kernels = set()
